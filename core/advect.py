@@ -1,0 +1,94 @@
+"""Moving points through the learned velocity field, forward or backward, to any time.
+
+dx/ds = V(x, s, z_p) is integrated piece by piece: the path from ``t_from`` to ``t_to`` is cut
+at keyframe times, and each piece uses its own pair code and pair-local time. The step size is
+a property of the integration (``steps_per_pair``), not of training. Beyond the first or last
+keyframe, ``extrapolation="hold"`` keeps the boundary field V(·, s∈{0,1}) (steady motion; the
+default, because the net never saw s outside [0, 1]) and ``"network"`` feeds s outside [0, 1]
+to the net as the paper's Fig. 5 does.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterator
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .model import ShapeModel, Timeline
+
+CHUNK = 65536
+INTEGRATORS = ("euler", "midpoint", "rk4")
+EXTRAPOLATION_MODES = ("hold", "network")
+
+
+def segments(timeline: Timeline, t_from: float, t_to: float) -> Iterator[tuple[int, float, float]]:
+    """Yield (pair, s_start, s_end) pieces of the path from t_from to t_to."""
+    t = float(t_from)
+    last = timeline.n_pairs - 1
+    while t != t_to:
+        forward = t_to > t
+        p, s = timeline.locate(t)
+        if not forward and s <= 0.0 and p > 0:
+            p, s = p - 1, 1.0
+        if forward:
+            end = t_to if p == last else min(t_to, float(timeline.times[p + 1]))
+        else:
+            end = t_to if p == 0 else max(t_to, float(timeline.times[p]))
+        yield p, s, (end - timeline.times[p]) / timeline.duration(p)
+        t = end
+
+
+@torch.inference_mode()
+def advect_normalised(model: ShapeModel, x: Tensor, t_from: float, t_to: float,
+                      steps_per_pair: int = 8, method: str = "midpoint",
+                      extrapolation: str = "hold") -> Tensor:
+    """Advect (N, 3) normalised points from caller time t_from to t_to."""
+    if method not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}")
+    if extrapolation not in EXTRAPOLATION_MODES:
+        raise ValueError(f"extrapolation must be one of {EXTRAPOLATION_MODES}")
+    net = model.net
+    x = x.clone()
+    for pair, s0, s1 in segments(model.timeline, t_from, t_to):
+        n = max(1, math.ceil(abs(s1 - s0) * steps_per_pair))
+        h = (s1 - s0) / n
+        for lo in range(0, len(x), CHUNK):
+            xc = x[lo:lo + CHUNK]
+            code = model.code(pair, len(xc))
+
+            def vel(pts: Tensor, s: float) -> Tensor:
+                if extrapolation == "hold":
+                    s = min(max(s, 0.0), 1.0)
+                return net.v(pts, torch.tensor(s), code)
+
+            s = s0
+            for _ in range(n):
+                xc = _step(vel, xc, s, h, method)
+                s += h
+            x[lo:lo + CHUNK] = xc
+    return x
+
+
+def _step(vel, x: Tensor, s: float, h: float, method: str) -> Tensor:
+    if method == "euler":
+        return x + h * vel(x, s)
+    if method == "midpoint":
+        return x + h * vel(x + 0.5 * h * vel(x, s), s + 0.5 * h)
+    k1 = vel(x, s)
+    k2 = vel(x + 0.5 * h * k1, s + 0.5 * h)
+    k3 = vel(x + 0.5 * h * k2, s + 0.5 * h)
+    k4 = vel(x + h * k3, s + h)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def advect(model: ShapeModel, points: np.ndarray, t_from: float, t_to: float,
+           steps_per_pair: int = 8, method: str = "midpoint",
+           extrapolation: str = "hold") -> np.ndarray:
+    """Advect (N, 3) points in caller coordinates; returns caller coordinates (float64)."""
+    norm = model.normalisation
+    x = torch.as_tensor(norm.forward(points), dtype=torch.float32)
+    y = advect_normalised(model, x, t_from, t_to, steps_per_pair, method, extrapolation)
+    return norm.inverse(y.numpy().astype(np.float64))

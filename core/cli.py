@@ -1,0 +1,146 @@
+"""Command line: train a sequence offline and query frames from the saved model.
+
+    fourdeform train KEYFRAME_FILE... -o MODEL [--times T...] [--corr FILE]... [--same-order]
+                     [--corr-fraction F] [--budget-s S] [--preset draft|default|high]
+    fourdeform frame MODEL --t T [--kind mesh|points|advected] [--resolution R]
+                     [--points FILE [--keyframe K]] -o OUT_FILE
+
+``serve`` is added by the service layer (``app.cli``), so core never imports upward.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .keyframes import (InvalidInput, PairCorrespondence, Sequence, same_order_correspondence,
+                        subsample_correspondence)
+
+
+def read_correspondence_file(path: Path) -> PairCorrespondence:
+    if path.suffix.lower() == ".npy":
+        arr = np.load(path, allow_pickle=False)
+    elif path.suffix.lower() == ".csv":
+        arr = np.loadtxt(path, delimiter=",", ndmin=2)
+    else:
+        raise InvalidInput(f"{path}: correspondences must be .npy or .csv")
+    return PairCorrespondence.from_array(arr)
+
+
+def _progress_printer(every_s: float = 5.0):
+    last = [0.0]
+
+    def show(p) -> None:
+        if p.elapsed_s - last[0] >= every_s or p.fraction >= 1.0:
+            last[0] = p.elapsed_s
+            eta = "" if p.eta_s is None else f", eta {p.eta_s:.0f}s"
+            print(f"  {p.phase:8s} step {p.step:5d}  {100 * p.fraction:5.1f}%  "
+                  f"loss {p.losses.get('total', float('nan')):.4g}{eta}", file=sys.stderr)
+    return show
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from . import artifact
+    from .config import preset
+    from .io import read_keyframe_file
+    from .train import train
+
+    keyframes = [read_keyframe_file(p) for p in args.keyframes]
+    n_pairs = len(keyframes) - 1
+    corr: list[PairCorrespondence | None] = [None] * n_pairs
+    if args.corr:
+        if len(args.corr) != n_pairs:
+            raise InvalidInput(f"--corr must be given once per consecutive pair ({n_pairs})")
+        corr = [read_correspondence_file(Path(p)) for p in args.corr]
+    elif args.same_order:
+        corr = [same_order_correspondence(a, b) for a, b in zip(keyframes[:-1], keyframes[1:])]
+    if args.corr_fraction is not None:
+        rng = np.random.default_rng(args.seed)
+        corr = [None if c is None else subsample_correspondence(c, args.corr_fraction, rng)
+                for c in corr]
+    overrides = {"seed": args.seed}
+    if args.budget_s is not None:
+        overrides["budget_s"] = args.budget_s
+    if args.steps is not None:
+        overrides["steps"] = args.steps
+    cfg = preset(args.preset, **overrides)
+    seq = Sequence(keyframes, None if args.times is None else np.asarray(args.times), corr)
+    t0 = time.perf_counter()
+    result = train(seq, cfg, on_progress=_progress_printer())
+    Path(args.output).write_bytes(artifact.dumps(result.model))
+    print(f"trained {result.steps} steps in {time.perf_counter() - t0:.1f}s -> {args.output}",
+          file=sys.stderr)
+    return 0
+
+
+def cmd_frame(args: argparse.Namespace) -> int:
+    from . import artifact
+    from .frames import deform, frame_at
+    from .io import read_keyframe_file, write_frame
+
+    model = artifact.loads(Path(args.model).read_bytes())
+    fmt = Path(args.output).suffix.lower().lstrip(".")
+    if args.points:
+        kf = read_keyframe_file(args.points)
+        verts = deform(model, kf.vertices, args.keyframe, args.t)
+        faces = kf.faces
+    else:
+        frame = frame_at(model, args.t, args.kind, resolution=args.resolution,
+                         largest_only=args.largest_only)
+        verts, faces = frame.vertices, frame.faces
+        if frame.extrapolated:
+            print(f"note: t={args.t} lies outside the keyframes "
+                  f"[{model.timeline.start}, {model.timeline.end}] (extrapolated)",
+                  file=sys.stderr)
+    Path(args.output).write_bytes(write_frame(verts, faces, fmt))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="fourdeform", description="4Deform shape interpolation")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train a model from keyframe files")
+    t.add_argument("keyframes", nargs="+", help="keyframe files in order (any trimesh format)")
+    t.add_argument("-o", "--output", required=True, help="model file to write")
+    t.add_argument("--times", type=float, nargs="+", help="keyframe times (default 0..1)")
+    t.add_argument("--corr", action="append",
+                   help="(M, 2) .npy/.csv index pairs, once per consecutive pair")
+    t.add_argument("--same-order", action="store_true", help="keyframes share vertex order")
+    t.add_argument("--corr-fraction", type=float, help="keep this random fraction of matches")
+    t.add_argument("--budget-s", type=float, help="wall-time budget in seconds")
+    t.add_argument("--steps", type=int, help="maximum optimiser steps")
+    t.add_argument("--preset", default="default", help="draft, default or high")
+    t.add_argument("--seed", type=int, default=0)
+    t.set_defaults(func=cmd_train)
+
+    f = sub.add_parser("frame", help="write the shape at time t")
+    f.add_argument("model")
+    f.add_argument("--t", type=float, required=True)
+    f.add_argument("--kind", default="mesh", choices=["mesh", "points", "advected"])
+    f.add_argument("--resolution", type=int, default=128)
+    f.add_argument("--largest-only", action="store_true")
+    f.add_argument("--points", help="advect your own points/mesh aligned with --keyframe")
+    f.add_argument("--keyframe", type=int, default=0)
+    f.add_argument("-o", "--output", required=True, help="output file (.ply .obj .glb .npy .json)")
+    f.set_defaults(func=cmd_frame)
+
+    return ap
+
+
+def main(argv: list[str] | None = None,
+         parser: argparse.ArgumentParser | None = None) -> int:
+    args = (parser or build_parser()).parse_args(argv)
+    try:
+        return args.func(args)
+    except (InvalidInput, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

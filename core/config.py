@@ -1,0 +1,115 @@
+"""One typed, documented configuration for the networks, the losses and the schedule.
+
+All lengths are in the normalised space of a sequence (the joint bounding box of all keyframes
+centred at the origin, its largest half-extent scaled to ``NORMALISED_HALF_EXTENT``); all times
+are pair-local (s ∈ [0, 1] between keyframes k and k+1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+NORMALISED_HALF_EXTENT = 0.8
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    latent_dim: int = 16            # per keyframe; a pair is conditioned on 2·latent_dim
+    latent_init_std: float = 0.1
+    implicit_hidden: int = 96
+    implicit_layers: int = 4
+    implicit_beta: float = 100.0    # softplus sharpness of φ
+    implicit_init_radius: float = 0.5
+    velocity_hidden: int = 64
+    velocity_layers: int = 3
+    velocity_out_scale: float = 0.01  # last layer scaled so V starts close to 0
+    velocity_position_scale: float = 10.0 # first-layer weight gain on x (see fields.py)
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the total loss. ``*_flow`` terms couple φ and V and are ramped in."""
+
+    matching: float = 200.0          # ‖Φ(x_k) − y_{k+1}‖² on corresponded points
+    smoothness: float = 0.5          # ‖(−αΔ + I)V‖²
+    volume: float = 0.5              # |div V|
+    distortion: float = 2.0          # J2 of D = ½(∇V + ∇Vᵀ)
+    stretching: float = 0.5          # ‖P(h∇Vᵀ∇V + ∇V + ∇Vᵀ)P‖_F
+    level_set: float = 20.0          # (∂sφ + V·∇φ + λφR)²
+    surface: float = 100.0           # |φ| on keyframe samples
+    surface_flow: float = 100.0      # |φ| on source samples carried by the flow
+    normals: float = 10.0            # 1 − cos(∇φ, n) where normals are known
+    eikonal: float = 10.0            # (‖∇φ‖ − 1)² on near-surface and box samples
+    surface_area: float = 1.0        # exp(−a|φ|) on box samples (minimal area)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    weights: LossWeights = field(default_factory=LossWeights)
+    smoothness_alpha: float = 0.01   # α in (−αΔ + I)V
+    level_set_lambda: float = 1.0    # λ of the modified level-set term; 1 keeps φ an SDF
+    stretching_step: float = 0.0     # h of the quadratic term; 0 is the continuous-time rate
+    surface_area_sharpness: float = 100.0
+    flow_steps: int = 4              # integration steps across one pair during training
+    flow_integrator: str = "midpoint"
+    steps: int = 3000                # upper bound on optimiser steps
+    budget_s: float | None = 120.0   # wall-time budget; progress is time-based when set
+    warmup_fraction: float = 0.15    # velocity warm-up (φ fits keyframes alone meanwhile)
+    ramp_fraction: float = 0.25      # then the coupling weight ramps 0 → 1 over this fraction
+    finetune_fraction: float = 0.1   # last fraction: φ only, V and latents frozen
+    learning_rate: float = 5e-3      # velocity net and latent codes
+    implicit_learning_rate: float = 2e-3
+    final_lr_fraction: float = 0.1   # cosine decay of the learning rate down to this fraction
+    batch_matches: int = 384         # per pair and step
+    batch_surface: int = 256         # surface samples per keyframe side
+    batch_near: int = 128            # near-surface samples per keyframe side
+    batch_box: int = 512             # uniform box samples per step
+    smoothness_stride: int = 4       # ΔV on every n-th flow point (and all box samples)
+    max_pairs_per_step: int = 4      # long sequences draw this many pairs per step
+    pool_size: int = 20000           # surface samples drawn once per keyframe
+    near_knn: int = 50               # σ of near samples = distance to this neighbour
+    box_margin: float = 0.1
+    checkpoint_every_s: float = 15.0
+    seed: int = 0
+    threads: int | None = None       # torch intra-op threads; None keeps torch's choice
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        """Rebuild a config, refusing unknown keys so typos never pass silently."""
+        data = dict(data)
+        net = data.pop("network", {}) or {}
+        wts = data.pop("weights", {}) or {}
+        _check_keys(cls, data)
+        _check_keys(NetworkConfig, net)
+        _check_keys(LossWeights, wts)
+        return cls(network=NetworkConfig(**net), weights=LossWeights(**wts), **data)
+
+    def with_overrides(self, **changes: Any) -> "TrainConfig":
+        return replace(self, **changes)
+
+
+def _check_keys(kind: type, data: dict[str, Any]) -> None:
+    known = {f.name for f in fields(kind)}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"unknown {kind.__name__} option(s): {', '.join(sorted(unknown))}")
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # Quick look: a few tens of seconds; meshes are rougher.
+    "draft": {"budget_s": 30.0, "steps": 1500},
+    "default": {},
+    # Longer schedule for final results.
+    "high": {"budget_s": 600.0, "steps": 20000},
+}
+
+
+def preset(name: str, **overrides: Any) -> TrainConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return TrainConfig().with_overrides(**{**PRESETS[name], **overrides})

@@ -1,0 +1,55 @@
+"""What a caller asks of a trained sequence: its shape at time t, in one of three kinds.
+
+- ``points``: the points of a keyframe (the nearest one in time by default) carried to t;
+- ``mesh``: the zero level set of φ at t (any topology; every component unless asked);
+- ``advected``: the nearest keyframe's mesh, its own connectivity moved by V (constant
+  topology: for animation and for high-resolution scans).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .advect import advect
+from .meshing import implicit_mesh
+from .model import ShapeModel
+
+KINDS = ("mesh", "points", "advected")
+
+
+@dataclass
+class Frame:
+    t: float
+    kind: str
+    vertices: np.ndarray               # (n, 3) caller coordinates
+    faces: np.ndarray | None           # (m, 3) or None for points
+    extrapolated: bool
+    source_keyframe: int | None = None
+
+
+def frame_at(model: ShapeModel, t: float, kind: str = "mesh", resolution: int = 128,
+             largest_only: bool = False, source_keyframe: int | None = None) -> Frame:
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {', '.join(KINDS)}")
+    if not np.isfinite(t):
+        raise ValueError("t must be finite")
+    extrapolated = model.timeline.is_extrapolated(t)
+    if kind == "mesh":
+        verts, faces = implicit_mesh(model, t, resolution, largest_only)
+        return Frame(t, kind, verts, faces, extrapolated)
+    k = model.timeline.nearest_keyframe(t) if source_keyframe is None else source_keyframe
+    if not 0 <= k < len(model.keyframes):
+        raise ValueError(f"source keyframe must be in 0..{len(model.keyframes) - 1}")
+    kf = model.keyframes[k]
+    verts = advect(model, kf.vertices, float(model.timeline.times[k]), t)
+    faces = kf.faces if kind == "advected" else None
+    return Frame(t, kind, verts, faces, extrapolated, k)
+
+
+def deform(model: ShapeModel, points: np.ndarray, keyframe: int, t: float) -> np.ndarray:
+    """Carry caller points aligned with ``keyframe`` (e.g. an untrained scan) to time t."""
+    if not 0 <= keyframe < len(model.keyframes):
+        raise ValueError(f"keyframe must be in 0..{len(model.keyframes) - 1}")
+    return advect(model, points, float(model.timeline.times[keyframe]), t)

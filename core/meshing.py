@@ -1,0 +1,122 @@
+"""The zero level set of φ at time t as a triangle mesh, evaluated coarse-to-fine.
+
+φ is evaluated on a coarse lattice (every ``coarse``-th node) first; only the coarse cells
+that can contain the surface (a sign change, or |φ| within the cell's reach, φ being close to
+a distance function) are refined at full resolution, everything else is trilinearly filled
+from the coarse values (same signs, so marching cubes sees no surface there). The cost follows
+the surface area rather than the volume.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import trimesh
+from scipy import ndimage
+from skimage import measure
+
+from .advect import advect_normalised
+from .model import ShapeModel
+
+CHUNK = 131072
+MAX_RESOLUTION = 512
+
+
+@dataclass
+class MeshStats:
+    resolution: tuple[int, int, int]
+    evaluated: int      # φ evaluations, coarse and fine
+    dense: int          # what a dense grid would have cost
+
+
+@torch.inference_mode()
+def _phi_on(model: ShapeModel, pts: np.ndarray, pair: int, s: float) -> np.ndarray:
+    out = np.empty(len(pts), dtype=np.float32)
+    net = model.net
+    for lo in range(0, len(pts), CHUNK):
+        x = torch.from_numpy(pts[lo:lo + CHUNK])
+        out[lo:lo + CHUNK] = net.phi(x, torch.tensor(s), model.code(pair, len(x))).numpy()
+    return out
+
+
+def _motion_box(model: ShapeModel, t: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box of the nearest keyframe carried to t by the flow, padded."""
+    k = model.timeline.nearest_keyframe(t)
+    verts = model.keyframes[k].vertices
+    take = np.linspace(0, len(verts) - 1, min(len(verts), 2000)).astype(np.int64)
+    x = torch.as_tensor(model.normalisation.forward(verts[take]), dtype=torch.float32)
+    moved = advect_normalised(model, x, float(model.timeline.times[k]), t).numpy()
+    lo, hi = moved.min(0), moved.max(0)
+    pad = margin * float((hi - lo).max()) + 1e-3
+    return lo - pad, hi + pad
+
+
+def implicit_mesh_normalised(model: ShapeModel, t: float, resolution: int = 128,
+                             coarse: int = 4) -> tuple[np.ndarray, np.ndarray, MeshStats]:
+    """Marching cubes of φ(·, t) in normalised space (t inside the keyframe range)."""
+    if not 8 <= resolution <= MAX_RESOLUTION:
+        raise ValueError(f"resolution must be in 8..{MAX_RESOLUTION}")
+    pair, s = model.timeline.locate(t)
+    lo, hi = _motion_box(model, t, margin=0.08)
+    h = float((hi - lo).max()) / (resolution - 1)
+    n_coarse = np.ceil((hi - lo) / (h * coarse)).astype(int) + 1
+    dims = (n_coarse - 1) * coarse + 1
+    axes = [lo[i] + h * np.arange(dims[i]) for i in range(3)]
+    c_axes = [a[::coarse] for a in axes]
+    cgrid = np.stack(np.meshgrid(*c_axes, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+    phi_c = _phi_on(model, cgrid, pair, s).reshape(tuple(n_coarse))
+
+    # A coarse cell may hold surface if its corners change sign or come within its diagonal.
+    corners = [phi_c[i:i + n_coarse[0] - 1, j:j + n_coarse[1] - 1, k:k + n_coarse[2] - 1]
+               for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+    cmin = np.minimum.reduce(corners)
+    cmax = np.maximum.reduce(corners)
+    reach = 1.2 * np.sqrt(3.0) * coarse * h
+    active = (cmin <= 0) & (cmax >= 0) | (np.minimum(np.abs(cmin), np.abs(cmax)) < reach)
+
+    grid = torch.nn.functional.interpolate(
+        torch.from_numpy(phi_c)[None, None], size=tuple(int(d) for d in dims),
+        mode="trilinear", align_corners=True)[0, 0].numpy()
+    fine = np.zeros(tuple(dims), dtype=bool)
+    rep = active.repeat(coarse, 0).repeat(coarse, 1).repeat(coarse, 2)
+    fine[:rep.shape[0], :rep.shape[1], :rep.shape[2]] = rep
+    fine = ndimage.binary_dilation(fine, iterations=1)
+    idx = np.nonzero(fine)
+    pts = np.stack([axes[0][idx[0]], axes[1][idx[1]], axes[2][idx[2]]], -1).astype(np.float32)
+    grid[idx] = _phi_on(model, pts, pair, s)
+    stats = MeshStats(tuple(int(d) for d in dims), int(cgrid.shape[0] + len(pts)),
+                      int(np.prod(dims)))
+    if not (grid.min() < 0.0 < grid.max()):
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), stats
+    verts, faces, _, _ = measure.marching_cubes(grid, 0.0, spacing=(h, h, h),
+                                                gradient_direction="ascent")
+    return verts + lo, faces.astype(np.int64), stats
+
+
+def implicit_mesh(model: ShapeModel, t: float, resolution: int = 128,
+                  largest_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Mesh of the zero level set at caller time t, in caller coordinates.
+
+    Outside the keyframe range φ was never trained, so the mesh at the nearest end is
+    extracted and carried on by the velocity field (method of characteristics on its vertices).
+    """
+    tl = model.timeline
+    t_mesh = min(max(t, tl.start), tl.end)
+    verts, faces, _ = implicit_mesh_normalised(model, t_mesh, resolution)
+    if len(faces) and largest_only:
+        verts, faces = largest_component(verts, faces)
+    if t != t_mesh and len(verts):
+        verts = advect_normalised(model, torch.as_tensor(verts, dtype=torch.float32),
+                                  t_mesh, t).numpy()
+    return model.normalisation.inverse(verts), faces
+
+
+def largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    mesh = trimesh.Trimesh(verts, faces, process=False)
+    parts = mesh.split(only_watertight=False)
+    if len(parts) <= 1:
+        return verts, faces
+    best = max(parts, key=lambda m: m.area)
+    return np.asarray(best.vertices), np.asarray(best.faces, dtype=np.int64)

@@ -1,0 +1,202 @@
+"""One training step's objective: draw a batch, carry it through the flow, sum the losses.
+
+Reads like the method section: corresponded and surface points of keyframe k are advected by V
+across the pair (s: 0 → 1); the matching loss pulls the corresponded ones onto their partners;
+φ must vanish on the keyframes and on everything the flow carries from them (that is what makes
+the in-between level sets follow V); the level-set residual ties ∂sφ to V along the way; V is
+kept smooth, volume-preserving, undistorted and unstretched on the surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from . import losses as L
+from .config import TrainConfig
+from .model import FourDeformNet
+from .sampling import PairData, box_samples, draw, near_samples
+
+
+@dataclass
+class Rows:
+    """A block of sample rows: positions and the pair each row belongs to."""
+
+    x: Tensor
+    pair: Tensor
+
+    @staticmethod
+    def cat(blocks: list["Rows"]) -> "Rows":
+        return Rows(torch.cat([b.x for b in blocks]), torch.cat([b.pair for b in blocks]))
+
+
+@dataclass
+class Batch:
+    match: Rows
+    match_target: Tensor
+    match_weight: Tensor
+    src_surface: Rows
+    src_normals: Tensor | None
+    src_near: Rows
+    tgt_surface: Rows
+    tgt_normals: Tensor | None
+    tgt_near: Rows
+    box: Rows
+    box_s: Tensor
+
+
+def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
+               gen: torch.Generator) -> Batch:
+    def tag(x: Tensor, p: PairData) -> Rows:
+        return Rows(x, torch.full((len(x),), p.index, dtype=torch.long))
+
+    match, mt, mw, ss, sn, sno, ts, tn, tno = ([] for _ in range(9))
+    for p in pairs:
+        i = draw(len(p.match_source), cfg.batch_matches, gen)
+        match.append(tag(p.match_source[i], p))
+        mt.append(p.match_target[i])
+        mw.append(p.match_weight[i])
+        for pool, surf, near, nrm in ((p.source, ss, sn, sno), (p.target, ts, tn, tno)):
+            j = draw(len(pool), cfg.batch_surface, gen)
+            surf.append(tag(pool.points[j], p))
+            nrm.append(None if pool.normals is None else pool.normals[j])
+            k = draw(len(pool), cfg.batch_near, gen)
+            near.append(tag(near_samples(pool, k, gen), p))
+    box_pairs = torch.tensor([p.index for p in pairs])[draw(len(pairs), cfg.batch_box, gen)]
+    box = Rows(box_samples(lo, hi, cfg.batch_box, gen), box_pairs)
+    return Batch(Rows.cat(match), torch.cat(mt), torch.cat(mw), Rows.cat(ss), _cat_or_none(sno),
+                 Rows.cat(sn), Rows.cat(ts), _cat_or_none(tno), Rows.cat(tn), box,
+                 torch.rand(cfg.batch_box, generator=gen))
+
+
+def _cat_or_none(parts: list[Tensor | None]) -> Tensor | None:
+    return None if any(p is None for p in parts) else torch.cat(parts)
+
+
+@dataclass
+class Flow:
+    """Positions at each time level s_j = j/n and V's jet there (levels 0..n)."""
+
+    levels: list[Tensor]
+    s: list[float]
+    v: list[Tensor]
+    jac: list[Tensor]
+
+
+def rollout(net: FourDeformNet, x0: Tensor, code: Tensor, cfg: TrainConfig,
+            jet_at_end: bool) -> Flow:
+    """Integrate dx/ds = V(x, s, z) from s = 0 to 1, taking V's Jacobian at every level."""
+    n = cfg.flow_steps
+    h = 1.0 / n
+    x = x0
+    flow = Flow([], [], [], [])
+    for j in range(n + 1):
+        s = j * h
+        flow.levels.append(x)
+        flow.s.append(s)
+        if j == n and not jet_at_end:
+            break
+        jet = net.v_jet(x, torch.tensor(s), code, laplacian=False)
+        flow.v.append(jet.value)
+        flow.jac.append(jet.grad)
+        if j == n:
+            break
+        if cfg.flow_integrator == "euler":
+            x = x + h * jet.value
+        else:
+            mid = x + 0.5 * h * jet.value
+            x = x + h * net.v(mid, torch.tensor(s + 0.5 * h), code)
+    return flow
+
+
+def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: float,
+                train_velocity: bool) -> dict[str, Tensor]:
+    """All loss terms of one step, unweighted. ``coupling`` > 0 adds the φ–V terms."""
+    out: dict[str, Tensor] = {}
+    n_match, n_surf = len(batch.match.x), len(batch.src_surface.x)
+    flowing = Rows.cat([batch.match, batch.src_surface, batch.src_near])
+    code = net.pair_code(flowing.pair)
+    couple = coupling > 0.0
+
+    with torch.set_grad_enabled(train_velocity and torch.is_grad_enabled()):
+        flow = rollout(net, flowing.x, code, cfg, jet_at_end=couple)
+    if train_velocity:
+        # The Laplacian costs twice the Jacobian: take it on the box samples and on a fixed
+        # share of the flow's points (an unbiased subsample of the same integral).
+        n_levels = cfg.flow_steps
+        stride = max(1, cfg.smoothness_stride)
+        lap_x = torch.cat([batch.box.x] + [x[::stride].detach() for x in flow.levels[:n_levels]])
+        lap_s = torch.cat([batch.box_s] + [torch.full((len(x[::stride]),), s)
+                                            for x, s in zip(flow.levels[:n_levels], flow.s)])
+        lap_pair = torch.cat([batch.box.pair] + [flowing.pair[::stride]] * n_levels)
+        lap_jet = net.v_jet(lap_x, lap_s.unsqueeze(-1), net.pair_code(lap_pair), laplacian=True)
+        jac = torch.cat(flow.jac[:n_levels] + [lap_jet.grad[:len(batch.box.x)]])
+        out["matching"] = L.matching_loss(flow.levels[-1][:n_match], batch.match_target,
+                                          batch.match_weight)
+        out["smoothness"] = L.smoothness_loss(lap_jet.value, lap_jet.second.sum(-1),
+                                              cfg.smoothness_alpha)
+        out["volume"] = L.volume_loss(jac)
+        out["distortion"] = L.distortion_loss(jac)
+
+    # φ on everything at s = 0 (level 0 of the flow holds keyframe k's samples), on keyframe
+    # k+1's samples at s = 1, on box samples at random s and, when coupled, on every later level.
+    blocks = [
+        (flowing, torch.zeros(len(flowing.x))),
+        (batch.tgt_surface, torch.ones(len(batch.tgt_surface.x))),
+        (batch.tgt_near, torch.ones(len(batch.tgt_near.x))),
+        (batch.box, batch.box_s),
+    ]
+    if couple:
+        for x, s in zip(flow.levels[1:], flow.s[1:]):
+            blocks.append((Rows(x, flowing.pair), torch.full((len(x),), s)))
+    rows = Rows.cat([b for b, _ in blocks])
+    s_all = torch.cat([s for _, s in blocks]).unsqueeze(-1)
+    phi, grad, dphi_ds = net.phi_with_grad(rows.x, s_all, net.pair_code(rows.pair))
+    sizes = [len(b.x) for b, _ in blocks]
+    phis = torch.split(phi, sizes)
+    grads = torch.split(grad, sizes)
+    dts = torch.split(dphi_ds, sizes)
+    n_on = n_match + n_surf  # rows of a level that lie on the surface (the rest are near it)
+    src = slice(n_match, n_on)
+
+    out["surface"] = L.surface_loss(torch.cat([phis[0][src], phis[1]]))
+    normal_terms = []
+    if batch.src_normals is not None:
+        normal_terms.append(L.normal_loss(grads[0][src], batch.src_normals))
+    if batch.tgt_normals is not None:
+        normal_terms.append(L.normal_loss(grads[1], batch.tgt_normals))
+    if normal_terms:
+        out["normals"] = torch.stack(normal_terms).mean()
+    out["surface_area"] = L.surface_area_loss(phis[3], cfg.surface_area_sharpness)
+    eik_grads = [grads[0][n_on:], grads[2], grads[3]]
+
+    if couple:
+        levels = [0] + list(range(4, len(blocks)))
+        out["surface_flow"] = L.surface_loss(torch.cat([phis[i][:n_on] for i in levels[1:]]))
+        out["level_set"] = L.level_set_residual(
+            torch.cat([phis[i] for i in levels]), torch.cat([grads[i] for i in levels]),
+            torch.cat([dts[i] for i in levels]), torch.cat(flow.v), torch.cat(flow.jac),
+            cfg.level_set_lambda)
+        eik_grads += [grads[i][n_on:] for i in levels[1:]]
+        if train_velocity:
+            jac_on = torch.cat([j[:n_on] for j in flow.jac[:-1]])
+            normals_on = torch.cat([grads[i][:n_on] for i in levels[:-1]]).detach()
+            out["stretching"] = L.stretching_loss(jac_on, normals_on, cfg.stretching_step)
+    out["eikonal"] = L.eikonal_loss(torch.cat(eik_grads))
+    return out
+
+
+COUPLED_TERMS = ("surface_flow", "level_set", "stretching")
+
+
+def total_loss(terms: dict[str, Tensor], cfg: TrainConfig, coupling: float) -> Tensor:
+    w = cfg.weights
+    total = torch.zeros(())
+    for name, value in terms.items():
+        weight = getattr(w, name)
+        if name in COUPLED_TERMS:
+            weight = weight * coupling
+        total = total + weight * value
+    return total

@@ -1,0 +1,91 @@
+"""Training samples: surface pools per keyframe and per-step batches.
+
+Pools are drawn once (area-uniform on meshes, the points themselves for clouds) so a step only
+indexes tensors. Near-surface samples are pool points displaced by N(0, σ²) with σ the
+distance to the ``near_knn``-th neighbour, as in IGR/SAL.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import trimesh
+from scipy.spatial import cKDTree
+from torch import Tensor
+
+from .keyframes import Keyframe, PairCorrespondence
+
+
+@dataclass
+class SurfacePool:
+    points: Tensor            # (P, 3) normalised
+    normals: Tensor | None    # (P, 3) unit, or None when unknown
+    sigma: Tensor             # (P,) near-sample spread
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+@dataclass
+class PairData:
+    """Everything one step needs for pair p = (k, k+1), in normalised coordinates."""
+
+    index: int
+    source: SurfacePool
+    target: SurfacePool
+    match_source: Tensor      # (M, 3) corresponded points on keyframe k
+    match_target: Tensor      # (M, 3) their partners on keyframe k+1
+    match_weight: Tensor      # (M,)
+
+
+def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) -> SurfacePool:
+    """Area-uniform samples with face normals for a mesh; the points for a cloud."""
+    if kf.is_mesh:
+        mesh = trimesh.Trimesh(kf.vertices, kf.faces, process=False)
+        pts, face_idx = trimesh.sample.sample_surface(mesh, size, seed=int(rng.integers(2**31)))
+        normals = np.asarray(mesh.face_normals)[face_idx]
+        # Keep the vertices too: they carry the detail a random sample can miss.
+        pts = np.concatenate([pts, kf.vertices])
+        normals = np.concatenate([normals, np.asarray(mesh.vertex_normals)])
+    else:
+        take = rng.permutation(len(kf.vertices))[:size]
+        pts = kf.vertices[take]
+        normals = None if kf.normals is None else kf.normals[take]
+    sigma = local_sigma(pts, knn)
+    to = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
+    if normals is not None:
+        normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return SurfacePool(to(pts), None if normals is None else to(normals), to(sigma))
+
+
+def local_sigma(points: np.ndarray, knn: int) -> np.ndarray:
+    k = int(min(knn, len(points) - 1))
+    dist, _ = cKDTree(points).query(points, k=k + 1)
+    sigma = dist[:, -1]
+    # A floor keeps duplicated points from giving zero spread; a ceiling keeps sparse clouds
+    # from smearing the band across the whole shape.
+    return np.clip(sigma, 2e-3, 5e-2)
+
+
+def pair_data(index: int, source_kf: Keyframe, target_kf: Keyframe, source: SurfacePool,
+              target: SurfacePool, corr: PairCorrespondence) -> PairData:
+    to = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
+    conf = np.ones(len(corr)) if corr.confidence is None else corr.confidence
+    return PairData(index, source, target, to(source_kf.vertices[corr.source]),
+                    to(target_kf.vertices[corr.target]), to(conf))
+
+
+def draw(n_available: int, n: int, gen: torch.Generator) -> Tensor:
+    """Indices of a batch (with replacement: cheap, and unbiased for every mean-type term)."""
+    return torch.randint(0, n_available, (n,), generator=gen)
+
+
+def near_samples(pool: SurfacePool, idx: Tensor, gen: torch.Generator) -> Tensor:
+    noise = torch.randn(len(idx), 3, generator=gen)
+    return pool.points[idx] + noise * pool.sigma[idx].unsqueeze(-1)
+
+
+def box_samples(lo: Tensor, hi: Tensor, n: int, gen: torch.Generator) -> Tensor:
+    return lo + (hi - lo) * torch.rand(n, 3, generator=gen)

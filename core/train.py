@@ -1,0 +1,228 @@
+"""The training schedule: velocity warm-up, joint phase with the coupling ramped in, fine-tune.
+
+Progress p ∈ [0, 1] drives everything (phase, coupling ramp, cosine learning rate). It is
+``step / cfg.steps``, or the share of the wall-time budget spent when that is larger, so a
+budgeted run always finishes its schedule on time and an unbudgeted one is deterministic.
+
+- p < warm-up: V learns the matching with its regularisers while φ fits the keyframes alone
+  (the paper's warm-up trains V only; the two problems are independent then, so we run both).
+- joint: the φ–V terms (surface along the flow, level-set residual, stretching) ramp 0 → 1.
+- fine-tune: φ alone, V and the latent codes frozen.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .config import TrainConfig
+from .correspondence import resolve_correspondences
+from .keyframes import Keyframe, Normalisation, Sequence
+from .model import FourDeformNet, ShapeModel, Timeline
+from .objective import draw_batch, step_losses, total_loss
+from .runtime import configure_torch
+from .sampling import PairData, pair_data, surface_pool
+
+CHECKPOINT_VERSION = 1
+
+
+@dataclass
+class Progress:
+    phase: str
+    step: int
+    fraction: float
+    elapsed_s: float
+    eta_s: float | None
+    losses: dict[str, float]
+
+
+# Return True to ask for a cooperative cancel; it is honoured after the current step.
+ProgressCallback = Callable[[Progress], bool | None]
+CheckpointCallback = Callable[[bytes], None]
+
+
+class TrainingCancelled(Exception):
+    """Raised when the progress callback asked to stop."""
+
+
+@dataclass
+class TrainResult:
+    model: ShapeModel
+    steps: int
+    elapsed_s: float
+    history: list[Progress] = field(default_factory=list)
+
+
+@dataclass
+class PreparedSequence:
+    """A validated sequence in normalised space, with pools and matches per pair."""
+
+    keyframes: list[Keyframe]          # caller coordinates
+    normalisation: Normalisation
+    timeline: Timeline
+    pairs: list[PairData]
+    box_lo: torch.Tensor
+    box_hi: torch.Tensor
+
+
+def prepare(sequence: Sequence, cfg: TrainConfig) -> PreparedSequence:
+    seq = sequence.validated()
+    seq = resolve_correspondences(seq, seed=cfg.seed)
+    norm = Normalisation.fit(seq.keyframes)
+    normed = [Keyframe(norm.forward(kf.vertices), kf.faces, kf.normals) for kf in seq.keyframes]
+    rng = np.random.default_rng(cfg.seed)
+    pools = [surface_pool(kf, cfg.pool_size, cfg.near_knn, rng) for kf in normed]
+    pairs = [pair_data(i, normed[i], normed[i + 1], pools[i], pools[i + 1], c)
+             for i, c in enumerate(seq.correspondences)]
+    pts = np.concatenate([kf.vertices for kf in normed])
+    lo = torch.tensor(pts.min(0) - cfg.box_margin, dtype=torch.float32)
+    hi = torch.tensor(pts.max(0) + cfg.box_margin, dtype=torch.float32)
+    return PreparedSequence(seq.keyframes, norm, Timeline(seq.times), pairs, lo, hi)
+
+
+def phase_at(p: float, cfg: TrainConfig) -> tuple[str, float]:
+    """(phase name, coupling weight) at progress p."""
+    if p < cfg.warmup_fraction:
+        return "warmup", 0.0
+    if p >= 1.0 - cfg.finetune_fraction:
+        return "finetune", 1.0
+    return "joint", min(1.0, (p - cfg.warmup_fraction) / max(cfg.ramp_fraction, 1e-9))
+
+
+def lr_factor(p: float, cfg: TrainConfig) -> float:
+    """Cosine decay from 1 to ``final_lr_fraction`` over the schedule."""
+    f = cfg.final_lr_fraction
+    return f + (1.0 - f) * 0.5 * (1.0 + math.cos(math.pi * min(p, 1.0)))
+
+
+class Trainer:
+    """Runs the schedule on a prepared sequence; can checkpoint and resume."""
+
+    def __init__(self, prepared: PreparedSequence, cfg: TrainConfig) -> None:
+        self.data = prepared
+        self.cfg = cfg
+        torch.manual_seed(cfg.seed)
+        self.net = FourDeformNet(len(prepared.keyframes), cfg)
+        self.opt_phi = torch.optim.Adam(self.net.implicit.parameters(), lr=cfg.learning_rate)
+        self.opt_v = torch.optim.Adam(
+            list(self.net.velocity.parameters()) + [self.net.latents], lr=cfg.learning_rate)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.pair_rng = np.random.default_rng(cfg.seed)
+        self.step = 0
+        self.elapsed = 0.0
+
+    def progress(self) -> float:
+        p = self.step / self.cfg.steps
+        if self.cfg.budget_s:
+            p = max(p, self.elapsed / self.cfg.budget_s)
+        return min(p, 1.0)
+
+    def _pairs_for_step(self) -> list[PairData]:
+        pairs = self.data.pairs
+        if len(pairs) <= self.cfg.max_pairs_per_step:
+            return pairs
+        pick = self.pair_rng.choice(len(pairs), self.cfg.max_pairs_per_step, replace=False)
+        return [pairs[i] for i in sorted(pick)]
+
+    def train_step(self) -> Progress:
+        p = self.progress()
+        phase, coupling = phase_at(p, self.cfg)
+        factor = lr_factor(p, self.cfg)
+        for opt, base in ((self.opt_phi, self.cfg.implicit_learning_rate),
+                          (self.opt_v, self.cfg.learning_rate)):
+            for group in opt.param_groups:
+                group["lr"] = base * factor
+        train_velocity = phase != "finetune"
+        batch = draw_batch(self._pairs_for_step(), self.cfg, self.data.box_lo,
+                           self.data.box_hi, self.gen)
+        terms = step_losses(self.net, batch, self.cfg, coupling, train_velocity)
+        loss = total_loss(terms, self.cfg, coupling)
+        self.opt_phi.zero_grad(set_to_none=True)
+        self.opt_v.zero_grad(set_to_none=True)
+        loss.backward()
+        if _finite_grads(self.net):  # skip a step that produced NaN, as the authors do
+            self.opt_phi.step()
+            if train_velocity:
+                self.opt_v.step()
+        self.step += 1
+        values = {k: float(v.detach()) for k, v in terms.items()}
+        values["total"] = float(loss.detach())
+        return Progress(phase, self.step, p, self.elapsed, None, values)
+
+    def run(self, on_progress: ProgressCallback | None = None,
+            on_checkpoint: CheckpointCallback | None = None,
+            progress_every: int = 10) -> TrainResult:
+        configure_torch(self.cfg.threads)
+        history: list[Progress] = []
+        last_ckpt = self.elapsed
+        self.net.train()
+        while self.progress() < 1.0:
+            t0 = time.perf_counter()
+            prog = self.train_step()
+            self.elapsed += time.perf_counter() - t0
+            frac = self.progress()
+            prog.fraction = frac
+            prog.elapsed_s = self.elapsed
+            prog.eta_s = self.elapsed * (1.0 - frac) / frac if frac > 0 else None
+            if self.step % progress_every == 0 or frac >= 1.0:
+                history.append(prog)
+                if on_progress is not None and on_progress(prog):
+                    if on_checkpoint is not None:
+                        on_checkpoint(self.checkpoint())
+                    raise TrainingCancelled(f"cancelled at step {self.step}")
+            if on_checkpoint is not None and self.elapsed - last_ckpt >= self.cfg.checkpoint_every_s:
+                on_checkpoint(self.checkpoint())
+                last_ckpt = self.elapsed
+        return TrainResult(self.model(), self.step, self.elapsed, history)
+
+    def model(self) -> ShapeModel:
+        d = self.data
+        return ShapeModel(self.net, d.timeline, d.normalisation, d.keyframes, self.cfg)
+
+    def checkpoint(self) -> bytes:
+        buf = io.BytesIO()
+        torch.save({
+            "version": CHECKPOINT_VERSION,
+            "net": self.net.state_dict(),
+            "opt_phi": self.opt_phi.state_dict(),
+            "opt_v": self.opt_v.state_dict(),
+            "gen": self.gen.get_state(),
+            "pair_rng": self.pair_rng.bit_generator.state,
+            "step": self.step,
+            "elapsed": self.elapsed,
+        }, buf)
+        return buf.getvalue()
+
+    def restore(self, blob: bytes) -> None:
+        state = torch.load(io.BytesIO(blob), weights_only=False)
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise ValueError("checkpoint was written by an incompatible version")
+        self.net.load_state_dict(state["net"])
+        self.opt_phi.load_state_dict(state["opt_phi"])
+        self.opt_v.load_state_dict(state["opt_v"])
+        self.gen.set_state(state["gen"])
+        self.pair_rng.bit_generator.state = state["pair_rng"]
+        self.step = int(state["step"])
+        self.elapsed = float(state["elapsed"])
+
+
+def train(sequence: Sequence, cfg: TrainConfig | None = None,
+          on_progress: ProgressCallback | None = None,
+          on_checkpoint: CheckpointCallback | None = None,
+          resume_from: bytes | None = None) -> TrainResult:
+    """Train one model for a whole sequence; resume from a checkpoint when one is given."""
+    cfg = cfg or TrainConfig()
+    trainer = Trainer(prepare(sequence, cfg), cfg)
+    if resume_from is not None:
+        trainer.restore(resume_from)
+    return trainer.run(on_progress, on_checkpoint)
+
+
+def _finite_grads(net: torch.nn.Module) -> bool:
+    return all(p.grad is None or bool(torch.isfinite(p.grad).all()) for p in net.parameters())

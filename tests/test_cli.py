@@ -1,0 +1,55 @@
+"""The offline command line, as a user runs it: real files in, real files out."""
+
+import subprocess
+import sys
+
+import numpy as np
+import trimesh
+
+from core.io import read_keyframe_file
+
+
+def _run(*args, check=True):
+    proc = subprocess.run([sys.executable, "-m", "core.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_train_then_frames_of_every_kind(tmp_path):
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    m.export(tmp_path / "k0.ply")
+    trimesh.Trimesh(m.vertices + [0.3, 0, 0], m.faces).export(tmp_path / "k1.obj")
+    pairs = np.stack([np.arange(len(m.vertices))] * 2, 1)
+    np.save(tmp_path / "corr.npy", pairs)
+    model = tmp_path / "model.fdm"
+    _run("train", str(tmp_path / "k0.ply"), str(tmp_path / "k1.obj"), "-o", str(model),
+         "--corr", str(tmp_path / "corr.npy"), "--corr-fraction", "0.5", "--steps", "80",
+         "--budget-s", "60", "--times", "0", "10")
+    assert model.stat().st_size > 1000
+    _run("frame", str(model), "--t", "5", "--kind", "points", "-o", str(tmp_path / "p.ply"))
+    _run("frame", str(model), "--t", "5", "--kind", "advected", "-o", str(tmp_path / "a.obj"))
+    _run("frame", str(model), "--t", "5", "--resolution", "32", "-o", str(tmp_path / "m.glb"))
+    pts = read_keyframe_file(tmp_path / "p.ply")
+    assert len(pts.vertices) == len(m.vertices) and pts.faces is None
+    assert len(read_keyframe_file(tmp_path / "a.obj").faces) == len(m.faces)
+    proc = _run("frame", str(model), "--t", "12", "--kind", "points", "-o",
+                str(tmp_path / "x.npy"))
+    assert "extrapolated" in proc.stderr
+    np.save(tmp_path / "mine.npy", m.vertices[:10] * 1.01)
+    _run("frame", str(model), "--t", "10", "--points", str(tmp_path / "mine.npy"),
+         "--keyframe", "0", "-o", str(tmp_path / "mine_out.npy"))
+    assert np.load(tmp_path / "mine_out.npy").shape == (10, 3)
+
+
+def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path):
+    (tmp_path / "bad.ply").write_bytes(b"ply\ngarbage")
+    (tmp_path / "ok.xyz").write_text("0 0 0\n1 0 0\n0 1 0\n0 0 1\n")
+    proc = _run("train", str(tmp_path / "bad.ply"), str(tmp_path / "ok.xyz"), "-o",
+                str(tmp_path / "m"), check=False)
+    assert proc.returncode == 2
+    assert "bad.ply" in proc.stderr and "Traceback" not in proc.stderr
+    proc = _run("frame", str(tmp_path / "ok.xyz"), "--t", "0", "-o", str(tmp_path / "o.ply"),
+                check=False)
+    assert proc.returncode == 2 and "not a fourdeform model" in proc.stderr

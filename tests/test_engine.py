@@ -1,0 +1,138 @@
+"""End to end at small size: train, then query points and meshes at t."""
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from core import artifact
+from core.advect import segments
+from core.config import TrainConfig
+from core.frames import frame_at
+from core.keyframes import Keyframe, Sequence, same_order_correspondence
+from core.model import Timeline
+from core.train import TrainingCancelled, train
+
+FAST = dict(steps=300, budget_s=None, pool_size=3000, batch_matches=256, batch_surface=128,
+            batch_near=64, batch_box=256)
+
+
+def _rot_z(deg):
+    a = math.radians(deg)
+    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+
+@pytest.fixture(scope="module")
+def translating():
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    a = Keyframe(m.vertices, m.faces)
+    b = Keyframe(m.vertices + [0.4, 0.0, 0.0], m.faces)
+    seq = Sequence([a, b], correspondences=[same_order_correspondence(a, b)])
+    return m, train(seq, TrainConfig(**FAST))
+
+
+@pytest.fixture(scope="module")
+def rotating():
+    m = trimesh.creation.box(extents=(0.8, 0.25, 0.2))
+    m = m.subdivide().subdivide()
+    a = Keyframe(m.vertices, m.faces)
+    b = Keyframe(m.vertices @ _rot_z(60).T, m.faces)
+    seq = Sequence([a, b], times=np.array([0.0, 2.0]),
+                   correspondences=[same_order_correspondence(a, b)])
+    return m, train(seq, TrainConfig(**FAST))
+
+
+def test_translation_is_recovered_in_between(translating):
+    m, result = translating
+    f = frame_at(result.model, 0.5, "points", source_keyframe=0)
+    shift = f.vertices.mean(0) - m.vertices.mean(0)
+    assert shift == pytest.approx([0.2, 0.0, 0.0], abs=0.03)
+
+
+def test_translation_reaches_the_target_and_keeps_going(translating):
+    m, result = translating
+    end = frame_at(result.model, 1.0, "advected", source_keyframe=0)
+    assert np.abs(end.vertices - (m.vertices + [0.4, 0, 0])).max() < 0.05
+    beyond = frame_at(result.model, 1.5, "points", source_keyframe=1)
+    assert beyond.extrapolated
+    assert beyond.vertices.mean(0)[0] - m.vertices.mean(0)[0] == pytest.approx(0.6, abs=0.06)
+
+
+def test_implicit_mesh_in_between_is_the_moved_sphere(translating):
+    m, result = translating
+    f = frame_at(result.model, 0.5, "mesh", resolution=48)
+    assert len(f.faces) > 100
+    centre = f.vertices.mean(0)
+    assert centre == pytest.approx([0.2, 0.0, 0.0], abs=0.04)
+    radii = np.linalg.norm(f.vertices - centre, axis=1)
+    assert radii.mean() == pytest.approx(0.3, abs=0.04)
+
+
+def test_rotation_is_recovered_at_half_time(rotating):
+    m, result = rotating
+    f = frame_at(result.model, 1.0, "advected", source_keyframe=0)  # t = 1 is half of [0, 2]
+    expected = m.vertices @ _rot_z(30).T
+    rmse = np.sqrt(((f.vertices - expected) ** 2).sum(1).mean())
+    linear = 0.5 * (m.vertices + m.vertices @ _rot_z(60).T)
+    rmse_linear = np.sqrt(((linear - expected) ** 2).sum(1).mean())
+    assert rmse < 0.04
+    assert rmse < rmse_linear  # a rotation, not a straight-line blend
+
+
+def test_backward_advection_returns_to_the_source(rotating):
+    m, result = rotating
+    there = frame_at(result.model, 2.0, "points", source_keyframe=0).vertices
+    from core.advect import advect
+    back = advect(result.model, there, 2.0, 0.0)
+    assert np.abs(back - m.vertices).max() < 0.02
+
+
+def test_model_round_trips_through_bytes(translating):
+    _, result = translating
+    blob = artifact.dumps(result.model)
+    again = artifact.loads(blob)
+    a = frame_at(result.model, 0.3, "points").vertices
+    b = frame_at(again, 0.3, "points").vertices
+    np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_corrupt_or_foreign_artifacts_are_refused(translating):
+    _, result = translating
+    blob = bytearray(artifact.dumps(result.model))
+    blob[len(blob) // 2] ^= 0xFF
+    with pytest.raises(artifact.ArtifactError, match="corrupt"):
+        artifact.loads(bytes(blob))
+    with pytest.raises(artifact.ArtifactError, match="magic"):
+        artifact.loads(b"PK\x03\x04" + b"\x00" * 100)
+    with pytest.raises(artifact.ArtifactError, match="too short"):
+        artifact.loads(b"4D")
+    future = bytearray(artifact.dumps(result.model))
+    future[8] = 99
+    with pytest.raises(artifact.ArtifactError, match="not supported"):
+        artifact.loads(bytes(future))
+
+
+def test_cancel_checkpoint_and_resume():
+    m = trimesh.creation.icosphere(subdivisions=1, radius=0.3)
+    a, b = Keyframe(m.vertices, m.faces), Keyframe(m.vertices + [0.2, 0, 0], m.faces)
+    seq = Sequence([a, b], correspondences=[same_order_correspondence(a, b)])
+    cfg = TrainConfig(**{**FAST, "steps": 60})
+    saved = []
+    with pytest.raises(TrainingCancelled):
+        train(seq, cfg, on_progress=lambda p: p.step >= 20, on_checkpoint=saved.append)
+    assert saved, "a cancel must leave a checkpoint behind"
+    resumed = train(seq, cfg, resume_from=saved[-1])
+    assert resumed.steps == 60
+    full = train(seq, cfg)
+    np.testing.assert_allclose(frame_at(resumed.model, 0.5, "points").vertices,
+                               frame_at(full.model, 0.5, "points").vertices, atol=1e-4)
+
+
+def test_segments_cut_the_path_at_keyframes():
+    tl = Timeline(np.array([0.0, 1.0, 3.0]))
+    assert list(segments(tl, 0.5, 2.0)) == [(0, 0.5, 1.0), (1, 0.0, 0.5)]
+    assert list(segments(tl, 2.0, 0.5)) == [(1, 0.5, 0.0), (0, 1.0, 0.5)]
+    assert list(segments(tl, 3.0, 4.0)) == [(1, 1.0, 1.5)]
+    assert list(segments(tl, 0.0, -1.0)) == [(0, 0.0, -1.0)]
+    assert list(segments(tl, 1.0, 1.0)) == []
