@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test install bench
+.PHONY: run test install bench demo
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -12,8 +12,12 @@ $(BIN)/python:
 install: $(BIN)/python
 	$(BIN)/pip install -q -e '.[dev]'
 
-# Install, then run the offline demo: train a short sequence and write frames to ./demo-out.
+# Install, migrate and start the embedded service (API + worker, SQLite, no servers to run).
 run: install
+	$(BIN)/fourdeform serve --host 127.0.0.1 --port 8000 --data-dir ./fourdeform-data
+
+# Offline demo: train a bending bar and write frames to ./demo-out.
+demo: install
 	$(BIN)/python -m bench.demo --out demo-out
 
 test: install

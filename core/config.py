@@ -33,9 +33,9 @@ class LossWeights:
 
     matching: float = 200.0          # ‖Φ(x_k) − y_{k+1}‖² on corresponded points
     smoothness: float = 0.5          # ‖(−αΔ + I)V‖²
-    volume: float = 0.5              # |div V|
-    distortion: float = 2.0          # J2 of D = ½(∇V + ∇Vᵀ)
-    stretching: float = 0.5          # ‖P(h∇Vᵀ∇V + ∇V + ∇Vᵀ)P‖_F
+    volume: float = 0.1              # |div V|
+    distortion: float = 0.2          # J2 of D = ½(∇V + ∇Vᵀ)
+    stretching: float = 0.05         # ‖P(h∇Vᵀ∇V + ∇V + ∇Vᵀ)P‖_F
     level_set: float = 20.0          # (∂sφ + V·∇φ + λφR)²
     surface: float = 100.0           # |φ| on keyframe samples
     surface_flow: float = 100.0      # |φ| on source samples carried by the flow

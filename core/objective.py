@@ -132,7 +132,9 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
                                             for x, s in zip(flow.levels[:n_levels], flow.s)])
         lap_pair = torch.cat([batch.box.pair] + [flowing.pair[::stride]] * n_levels)
         lap_jet = net.v_jet(lap_x, lap_s.unsqueeze(-1), net.pair_code(lap_pair), laplacian=True)
-        jac = torch.cat(flow.jac[:n_levels] + [lap_jet.grad[:len(batch.box.x)]])
+        # Volume and distortion act where the shape moves (the flow's points): empty space
+        # between limbs need not move rigidly. Smoothness above also covers the box.
+        jac = torch.cat(flow.jac[:n_levels])
         out["matching"] = L.matching_loss(flow.levels[-1][:n_match], batch.match_target,
                                           batch.match_weight)
         out["smoothness"] = L.smoothness_loss(lap_jet.value, lap_jet.second.sum(-1),

@@ -1,0 +1,1 @@
+"""The HTTP service over the core engine, and the persistence both API and worker share."""

@@ -1,0 +1,28 @@
+"""The ``fourdeform`` command: the core engine's train/frame plus ``serve``."""
+
+from __future__ import annotations
+
+import sys
+
+from core import cli as core_cli
+
+
+def _serve(args) -> int:
+    from .embedded import serve
+
+    return serve(host=args.host, port=args.port, data_dir=args.data_dir)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = core_cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    s = sub.add_parser("serve", help="run the API and a worker on this machine (embedded)")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--data-dir", default="./fourdeform-data")
+    s.set_defaults(func=_serve)
+    return core_cli.main(argv, parser)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,167 @@
+"""The job table's state machine, shared by the API, the worker and the reaper.
+
+    queued ──claim──▶ training ──▶ ready | failed | cancelled
+      ▲                  │ lease expired (worker died)
+      └──── reaper ──────┘ (until max_attempts, then failed)
+
+Every transition is one conditional UPDATE, so two workers handed the same message (a broker
+redelivery, the reaper's re-send) cannot both train: the second claim matches no row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import timedelta
+
+from sqlalchemy import delete, select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from .db import BlobRow, SequenceRow, WorkerRow, utcnow
+
+
+@dataclass
+class Claim:
+    id: str
+    attempt: int
+    times: list
+    options: dict
+    n_keyframes: int
+
+
+class JobStore:
+    def __init__(self, sessions: sessionmaker) -> None:
+        self.sessions = sessions
+
+    # --- blobs -------------------------------------------------------------------------------
+    def put_blob(self, sequence_id: str, name: str, data: bytes) -> None:
+        with self.sessions.begin() as s:
+            row = s.get(BlobRow, (sequence_id, name))
+            if row is None:
+                s.add(BlobRow(sequence_id=sequence_id, name=name, data=data, size=len(data)))
+            else:
+                row.data, row.size, row.created_at = data, len(data), utcnow()
+
+    def get_blob(self, sequence_id: str, name: str) -> bytes | None:
+        with self.sessions() as s:
+            row = s.get(BlobRow, (sequence_id, name))
+            return None if row is None else bytes(row.data)
+
+    # --- transitions ---------------------------------------------------------------------------
+    def claim(self, sequence_id: str, worker: str, lease_s: float, max_attempts: int) -> Claim | None:
+        now = utcnow()
+        with self.sessions.begin() as s:
+            res = s.execute(
+                update(SequenceRow)
+                .where(SequenceRow.id == sequence_id,
+                       SequenceRow.cancel_requested.is_(False),
+                       SequenceRow.attempts < max_attempts,
+                       (SequenceRow.status == "queued")
+                       | ((SequenceRow.status == "training") & (SequenceRow.lease_until < now)))
+                .values(status="training", attempts=SequenceRow.attempts + 1, worker=worker,
+                        lease_until=now + timedelta(seconds=lease_s), updated_at=now,
+                        started_at=now, version=SequenceRow.version + 1, error=None))
+            if res.rowcount != 1:
+                return None
+            row = s.get(SequenceRow, sequence_id)
+            return Claim(row.id, row.attempts, list(row.times), dict(row.options or {}),
+                         len(row.keyframes))
+
+    def heartbeat(self, sequence_id: str, worker: str, lease_s: float, progress: dict) -> bool:
+        """Renew the lease and store progress; True means stop (cancelled, deleted, lost)."""
+        now = utcnow()
+        with self.sessions.begin() as s:
+            res = s.execute(
+                update(SequenceRow)
+                .where(SequenceRow.id == sequence_id, SequenceRow.worker == worker,
+                       SequenceRow.status == "training")
+                .values(lease_until=now + timedelta(seconds=lease_s), progress=progress,
+                        updated_at=now, version=SequenceRow.version + 1))
+            if res.rowcount != 1:
+                return True
+            return bool(s.scalar(select(SequenceRow.cancel_requested)
+                                 .where(SequenceRow.id == sequence_id)))
+
+    def finish(self, sequence_id: str, worker: str, status: str, error: str | None = None,
+               progress: dict | None = None, train_seconds: float | None = None) -> bool:
+        now = utcnow()
+        values = dict(status=status, error=error, lease_until=None, updated_at=now,
+                      finished_at=now, version=SequenceRow.version + 1)
+        if progress is not None:
+            values["progress"] = progress
+        if train_seconds is not None:
+            values["train_seconds"] = train_seconds
+        with self.sessions.begin() as s:
+            res = s.execute(update(SequenceRow)
+                            .where(SequenceRow.id == sequence_id, SequenceRow.worker == worker,
+                                   SequenceRow.status == "training")
+                            .values(**values))
+            return res.rowcount == 1
+
+    def request_cancel(self, sequence_id: str) -> str | None:
+        """Cancel a queued job at once; ask a training one to stop. Returns the new status."""
+        now = utcnow()
+        with self.sessions.begin() as s:
+            row = s.get(SequenceRow, sequence_id, with_for_update=True)
+            if row is None:
+                return None
+            if row.status == "queued":
+                row.status, row.finished_at = "cancelled", now
+            elif row.status == "training":
+                row.cancel_requested = True
+            row.updated_at, row.version = now, row.version + 1
+            return row.status
+
+    def delete(self, sequence_id: str) -> bool:
+        with self.sessions.begin() as s:
+            s.execute(delete(BlobRow).where(BlobRow.sequence_id == sequence_id))
+            res = s.execute(delete(SequenceRow).where(SequenceRow.id == sequence_id))
+            return res.rowcount == 1
+
+    # --- the reaper ----------------------------------------------------------------------------
+    def reap(self, max_attempts: int, requeue_after_s: float) -> list[str]:
+        """Re-queue jobs whose lease expired; fail those out of attempts.
+
+        Returns the ids to (re)send to the broker: expired ones, and queued ones nobody has
+        touched for ``requeue_after_s`` (a broker that lost the message).
+        """
+        now = utcnow()
+        resend: list[str] = []
+        with self.sessions.begin() as s:
+            expired = s.scalars(select(SequenceRow).where(
+                SequenceRow.status == "training", SequenceRow.lease_until < now)).all()
+            for row in expired:
+                if row.cancel_requested:
+                    row.status, row.finished_at = "cancelled", now
+                elif row.attempts >= max_attempts:
+                    row.status, row.finished_at = "failed", now
+                    row.error = (f"gave up after {row.attempts} attempts: the worker stopped "
+                                 f"responding each time (killed, out of memory, or crashed)")
+                else:
+                    row.status = "queued"
+                    resend.append(row.id)
+                row.lease_until, row.updated_at, row.version = None, now, row.version + 1
+            stale = s.scalars(select(SequenceRow.id).where(
+                SequenceRow.status == "queued",
+                SequenceRow.updated_at < now - timedelta(seconds=requeue_after_s))).all()
+            for sid in stale:
+                s.execute(update(SequenceRow).where(SequenceRow.id == sid)
+                          .values(updated_at=now))
+                resend.append(sid)
+        return resend
+
+    def worker_seen(self, name: str) -> None:
+        with self.sessions.begin() as s:
+            row = s.get(WorkerRow, name)
+            if row is None:
+                s.add(WorkerRow(name=name, seen_at=utcnow()))
+            else:
+                row.seen_at = utcnow()
+
+    def live_workers(self, within_s: float) -> int:
+        with self.sessions() as s:
+            cutoff = utcnow() - timedelta(seconds=within_s)
+            return len(s.scalars(select(WorkerRow.name).where(WorkerRow.seen_at >= cutoff)).all())
+
+
+def get(session: Session, sequence_id: str) -> SequenceRow | None:
+    return session.get(SequenceRow, sequence_id)

@@ -1,0 +1,47 @@
+"""The FastAPI application."""
+
+from __future__ import annotations
+
+from fastapi import Depends, FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from . import problems
+from .cache import LRU
+from .db import session_factory
+from .deps import require_api_key
+from .jobs import JobStore
+from .routes import frames, health, sequences
+from .settings import Settings, get_settings
+
+DESCRIPTION = """Keyframe point clouds or meshes in, a continuous 4D shape out (4Deform).
+
+POST a sequence of keyframes; a worker trains one model for it; then ask for the mesh or the
+point positions at any time t, extrapolated t included. Errors are RFC 9457 problem+json."""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    app = FastAPI(title="fourdeform", version="0.1.0", description=DESCRIPTION)
+    app.state.settings = settings
+    app.state.store = JobStore(session_factory(settings.resolved_database_url()))
+    app.state.models = LRU(settings.model_cache_entries)
+    app.state.frames = LRU(settings.frame_cache_entries)
+    problems.install(app)
+
+    @app.middleware("http")
+    async def limit_body(request: Request, call_next):
+        # Refuse oversized bodies before reading them, as problem+json (not plain text).
+        length = request.headers.get("content-length")
+        if length is not None and length.isdigit() and int(length) > settings.max_upload_bytes:
+            return JSONResponse(
+                {"type": "about:blank", "title": "Content Too Large", "status": 413,
+                 "detail": f"request body exceeds {settings.max_upload_bytes} bytes",
+                 "instance": request.url.path},
+                status_code=413, media_type=problems.MEDIA_TYPE)
+        return await call_next(request)
+
+    secured = [Depends(require_api_key)]
+    app.include_router(health.router)
+    app.include_router(sequences.router, dependencies=secured)
+    app.include_router(frames.router, dependencies=secured)
+    return app

@@ -1,0 +1,145 @@
+"""Frames at any t, and deforming the caller's own points or mesh."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Annotated, Literal
+
+import numpy as np
+from fastapi import APIRouter, File, Form, Header, Query, Request, Response, UploadFile
+from fastapi.concurrency import run_in_threadpool
+
+from core import artifact
+from core.frames import deform, frame_at
+from core.io import MEDIA_TYPES, read_keyframe, write_frame
+
+from ..db import SequenceRow
+from ..deps import SettingsDep, StoreDep
+from ..problems import ProblemError, problem_responses
+
+router = APIRouter(prefix="/sequences", tags=["frames"])
+
+FRAME_RESPONSES = {
+    200: {"description": "the frame", "content": {m: {} for m in MEDIA_TYPES.values()}},
+    304: {"description": "Not modified"},
+    **problem_responses(401, 404, 409, 422),
+}
+
+
+def _ready_model(request: Request, store, sequence_id: str):
+    with store.sessions() as s:
+        row = s.get(SequenceRow, sequence_id)
+    if row is None:
+        raise ProblemError(404, f"no sequence {sequence_id}")
+    if row.status != "ready":
+        raise ProblemError(409, f"sequence {sequence_id} is {row.status}; frames are available "
+                                "once it is ready")
+    key = (sequence_id, row.attempts, str(row.finished_at))
+
+    def load():
+        blob = store.get_blob(sequence_id, "model")
+        if blob is None:
+            raise ProblemError(409, f"sequence {sequence_id} has no stored model")
+        return artifact.loads(blob)
+    model, _ = request.app.state.models.get_or_make(key, load)
+    return row, key, model
+
+
+def _check_t(row: SequenceRow, t: float, window: float) -> bool:
+    if not np.isfinite(t):
+        raise ProblemError(422, "t must be a finite number")
+    start, end = row.times[0], row.times[-1]
+    span = end - start
+    lo, hi = start - window * span, end + window * span
+    if not lo <= t <= hi:
+        raise ProblemError(422, f"t={t} is outside the allowed window [{lo:g}, {hi:g}] "
+                                f"(keyframes span [{start:g}, {end:g}])")
+    return not start <= t <= end
+
+
+@router.get("/{sequence_id}/frame", responses=FRAME_RESPONSES, response_class=Response)
+async def get_frame(
+    sequence_id: str, request: Request, store: StoreDep, settings: SettingsDep,
+    t: Annotated[float, Query(description="time, in the keyframes' units")],
+    kind: Literal["mesh", "points", "advected"] = "mesh",
+    format: Literal["glb", "ply", "obj", "npy", "json"] = "glb",
+    resolution: Annotated[int, Query(ge=16, le=512)] = 128,
+    largest_only: bool = False,
+    source_keyframe: Annotated[int | None, Query(ge=0, le=10_000)] = None,
+    if_none_match: Annotated[str | None, Header()] = None,
+) -> Response:
+    """The shape at time t. Extrapolated frames carry ``X-Extrapolated: true``."""
+    if resolution > settings.max_resolution:
+        raise ProblemError(422, f"resolution {resolution} exceeds the limit of "
+                                f"{settings.max_resolution}")
+    row, model_key, model = await run_in_threadpool(_ready_model, request, store, sequence_id)
+    extrapolated = _check_t(row, t, settings.extrapolation_window)
+    if source_keyframe is not None and source_keyframe >= len(row.times):
+        raise ProblemError(422, f"source_keyframe must be in 0..{len(row.times) - 1}")
+    key = (sequence_id, model_key[1:], float(t), kind, format, resolution, largest_only,
+           source_keyframe)
+    etag = 'W/"' + hashlib.sha256(repr(key).encode()).hexdigest()[:32] + '"'
+    headers = {"ETag": etag, "X-Extrapolated": "true" if extrapolated else "false",
+               "Cache-Control": "private, max-age=3600"}
+    if if_none_match and etag in [x.strip() for x in if_none_match.split(",")]:
+        return Response(status_code=304, headers=headers)
+
+    def render() -> bytes:
+        frame = frame_at(model, float(t), kind, resolution=resolution,
+                         largest_only=largest_only, source_keyframe=source_keyframe)
+        return write_frame(frame.vertices, frame.faces, format,
+                           {"t": t, "kind": kind, "extrapolated": extrapolated})
+    body, cached = await run_in_threadpool(request.app.state.frames.get_or_make, key, render)
+    headers["X-Cache"] = "hit" if cached else "miss"
+    return Response(body, media_type=MEDIA_TYPES[format], headers=headers)
+
+
+@router.post("/{sequence_id}/deform", responses={
+    200: {"description": "the deformed geometry", "content": {m: {} for m in MEDIA_TYPES.values()}},
+    **problem_responses(401, 404, 409, 413, 422)}, response_class=Response)
+async def deform_upload(
+    sequence_id: str, request: Request, store: StoreDep, settings: SettingsDep,
+    file: Annotated[UploadFile, File(description="points or mesh aligned with keyframe k")],
+    t: Annotated[str, Form(description="a time, or a JSON list of times")],
+    keyframe: Annotated[int, Form(ge=0, le=10_000)] = 0,
+    format: Annotated[Literal["glb", "ply", "obj", "npy", "json"], Form()] = "ply",
+) -> Response:
+    """Carry an untrained scan or mesh from keyframe k to time(s) t; faces are kept.
+    Several times come back as one ``npy`` (T, N, 3) array or one ``json`` document."""
+    row, _, model = await run_in_threadpool(_ready_model, request, store, sequence_id)
+    try:
+        times = json.loads(t)
+    except json.JSONDecodeError:
+        raise ProblemError(422, "t must be a number or a JSON list of numbers") from None
+    times = times if isinstance(times, list) else [times]
+    if not times or len(times) > 64 or not all(isinstance(x, (int, float)) and
+                                                not isinstance(x, bool) for x in times):
+        raise ProblemError(422, "t must be a number or a list of 1 to 64 numbers")
+    for x in times:
+        _check_t(row, float(x), settings.extrapolation_window)
+    if keyframe >= len(row.times):
+        raise ProblemError(422, f"keyframe must be in 0..{len(row.times) - 1}")
+    if len(times) > 1 and format not in ("npy", "json"):
+        raise ProblemError(422, "several times need format npy or json")
+    data = await file.read(settings.max_keyframe_bytes + 1)
+    if len(data) > settings.max_keyframe_bytes:
+        raise ProblemError(413, f"upload is larger than {settings.max_keyframe_bytes} bytes")
+    name = (file.filename or "").replace("\\", "/").rsplit("/", 1)[-1]
+    kf = await run_in_threadpool(read_keyframe, data, name)
+    if len(kf.vertices) > settings.max_deform_points:
+        raise ProblemError(422, f"{len(kf.vertices)} points exceed the deform limit of "
+                                f"{settings.max_deform_points}")
+
+    def run() -> bytes:
+        outs = [deform(model, kf.vertices, keyframe, float(x)) for x in times]
+        if len(outs) == 1:
+            return write_frame(outs[0], kf.faces, format, {"t": times[0]})
+        if format == "npy":
+            return write_frame(np.stack(outs).reshape(-1, 3), None, "npy")
+        return json.dumps({"t": times, "faces": None if kf.faces is None else kf.faces.tolist(),
+                           "vertices": [o.astype(np.float32).round(6).tolist() for o in outs]}
+                          ).encode()
+    body = await run_in_threadpool(run)
+    return Response(body, media_type=MEDIA_TYPES[format],
+                    headers={"X-Times": json.dumps(times)})

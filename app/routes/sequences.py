@@ -1,0 +1,174 @@
+"""Sequences: upload keyframes, watch training, cancel, delete, export the model."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, Header, Query, Request, Response, UploadFile
+from fastapi.concurrency import run_in_threadpool
+from pydantic import ValidationError
+from sqlalchemy import func, select
+
+from core.io import read_keyframe
+from core.keyframes import InvalidInput, MAX_KEYFRAMES
+
+from ..db import STATUSES, BlobRow, SequenceRow
+from ..deps import SettingsDep, StoreDep
+from ..problems import ProblemError, problem_responses
+from ..schemas import SequenceList, SequenceOut
+from ..sequences import Manifest, blobs_for, build_sequence, keyframe_summary, request_hash
+from ..queue import enqueue_training
+
+router = APIRouter(prefix="/sequences", tags=["sequences"])
+
+
+def _etag(row: SequenceRow) -> str:
+    return f'W/"{row.id}-{row.version}"'
+
+
+def _row_or_404(store, sequence_id: str) -> SequenceRow:
+    with store.sessions() as s:
+        row = s.get(SequenceRow, sequence_id)
+    if row is None:
+        raise ProblemError(404, f"no sequence {sequence_id}")
+    return row
+
+
+def _parse_manifest(text: str | None) -> Manifest:
+    if not text:
+        return Manifest()
+    try:
+        return Manifest.model_validate(json.loads(text))
+    except json.JSONDecodeError as exc:
+        raise InvalidInput(f"manifest is not valid JSON: {exc.msg} at position {exc.pos}") from None
+    except ValidationError as exc:
+        parts = [f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors()]
+        raise InvalidInput("manifest: " + "; ".join(parts)) from None
+
+
+@router.post("", status_code=202, response_model=SequenceOut,
+             responses=problem_responses(401, 409, 413, 422, 503))
+async def create_sequence(
+    request: Request, response: Response, store: StoreDep, settings: SettingsDep,
+    keyframes: Annotated[list[UploadFile], File(description="keyframe files, in time order")],
+    manifest: Annotated[str | None, Form(description="JSON: times, correspondences, "
+                                                      "correspondence_fraction, options")] = None,
+    idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
+) -> SequenceOut:
+    """Accept a sequence for training: 202 with ``Location``; training runs in a worker."""
+    if len(keyframes) < 2:
+        raise InvalidInput(f"a sequence needs at least 2 keyframes, got {len(keyframes)}")
+    if len(keyframes) > MAX_KEYFRAMES:
+        raise InvalidInput(f"{len(keyframes)} keyframes exceed the limit of {MAX_KEYFRAMES}")
+    raw: list[bytes] = []
+    names: list[str] = []
+    for i, f in enumerate(keyframes):
+        data = await f.read(settings.max_keyframe_bytes + 1)
+        if len(data) > settings.max_keyframe_bytes:
+            raise ProblemError(413, f"keyframe {i} is larger than {settings.max_keyframe_bytes} "
+                                    "bytes")
+        raw.append(data)
+        names.append(_safe_name(f.filename, i))
+    man = _parse_manifest(manifest)
+    digest = request_hash(raw + [(manifest or "").encode()] + [n.encode() for n in names])
+
+    if idempotency_key:
+        with store.sessions() as s:
+            prior = s.scalar(select(SequenceRow).where(
+                SequenceRow.idempotency_key == idempotency_key))
+        if prior is not None:
+            if prior.request_hash != digest:
+                raise ProblemError(409, "this Idempotency-Key was used for a different request")
+            response.headers["Location"] = f"/sequences/{prior.id}"
+            return SequenceOut.of(prior, settings.extrapolation_window)
+
+    def parse():
+        kfs = [read_keyframe(data, name) for data, name in zip(raw, names)]
+        return kfs, build_sequence(kfs, man)
+    kfs, seq = await run_in_threadpool(parse)
+    blobs = blobs_for(seq)
+    row = SequenceRow(times=[float(t) for t in seq.times], options=man.options.model_dump(),
+                      keyframes=[keyframe_summary(k, n) for k, n in zip(kfs, names)],
+                      progress={"phase": "queued", "percent": 0.0},
+                      idempotency_key=idempotency_key, request_hash=digest)
+    with store.sessions.begin() as s:  # rows and blobs in one transaction: all or nothing
+        s.add(row)
+        s.flush()
+        for name, data in blobs.items():
+            s.add(BlobRow(sequence_id=row.id, name=name, data=data, size=len(data)))
+    enqueue_training(row.id)  # if the broker is away, the reaper sends it later
+    response.headers["Location"] = f"/sequences/{row.id}"
+    return SequenceOut.of(row, settings.extrapolation_window)
+
+
+def _safe_name(filename: str | None, index: int) -> str:
+    """The file's base name only (no directories, no traversal), for formats and display."""
+    name = (filename or "").replace("\\", "/").rsplit("/", 1)[-1].strip()
+    name = "".join(c for c in name if c.isprintable())[:200]
+    if not name or name in (".", ".."):
+        raise InvalidInput(f"keyframe {index} needs a file name with an extension (e.g. .ply)")
+    return name
+
+
+@router.get("", response_model=SequenceList, responses=problem_responses(401, 422))
+def list_sequences(
+    store: StoreDep, settings: SettingsDep,
+    status: Annotated[str | None, Query(pattern="^(" + "|".join(STATUSES) + ")$")] = None,
+    limit: Annotated[int, Query(ge=1, le=200)] = 50,
+    offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
+) -> SequenceList:
+    with store.sessions() as s:
+        q = select(SequenceRow)
+        count = select(func.count()).select_from(SequenceRow)
+        if status:
+            q = q.where(SequenceRow.status == status)
+            count = count.where(SequenceRow.status == status)
+        rows = s.scalars(q.order_by(SequenceRow.created_at.desc()).limit(limit)
+                         .offset(offset)).all()
+        total = s.scalar(count)
+    return SequenceList(items=[SequenceOut.of(r, settings.extrapolation_window) for r in rows],
+                        total=total, limit=limit, offset=offset)
+
+
+@router.get("/{sequence_id}", response_model=SequenceOut,
+            responses={304: {"description": "Not modified"}, **problem_responses(401, 404)})
+def get_sequence(sequence_id: str, store: StoreDep, settings: SettingsDep,
+                 if_none_match: Annotated[str | None, Header()] = None):
+    row = _row_or_404(store, sequence_id)
+    etag = _etag(row)
+    if if_none_match and etag in [t.strip() for t in if_none_match.split(",")]:
+        return Response(status_code=304, headers={"ETag": etag})
+    body = SequenceOut.of(row, settings.extrapolation_window)
+    return Response(body.model_dump_json(), media_type="application/json",
+                    headers={"ETag": etag, "Cache-Control": "no-cache"})
+
+
+@router.post("/{sequence_id}/cancel", response_model=SequenceOut,
+             responses=problem_responses(401, 404))
+def cancel_sequence(sequence_id: str, store: StoreDep, settings: SettingsDep) -> SequenceOut:
+    if store.request_cancel(sequence_id) is None:
+        raise ProblemError(404, f"no sequence {sequence_id}")
+    return SequenceOut.of(_row_or_404(store, sequence_id), settings.extrapolation_window)
+
+
+@router.delete("/{sequence_id}", status_code=204, responses=problem_responses(401, 404))
+def delete_sequence(sequence_id: str, request: Request, store: StoreDep) -> Response:
+    store.request_cancel(sequence_id)  # a worker still training it stops at its heartbeat
+    if not store.delete(sequence_id):
+        raise ProblemError(404, f"no sequence {sequence_id}")
+    request.app.state.models.drop(lambda k: k[0] == sequence_id)
+    request.app.state.frames.drop(lambda k: k[0] == sequence_id)
+    return Response(status_code=204)
+
+
+@router.get("/{sequence_id}/model", responses={
+    200: {"content": {"application/octet-stream": {}}, "description": "the model artifact"},
+    **problem_responses(401, 404, 409)})
+def export_model(sequence_id: str, store: StoreDep) -> Response:
+    row = _row_or_404(store, sequence_id)
+    blob = store.get_blob(sequence_id, "model") if row.status == "ready" else None
+    if blob is None:
+        raise ProblemError(409, f"sequence {sequence_id} is {row.status}, not ready")
+    return Response(blob, media_type="application/octet-stream", headers={
+        "Content-Disposition": f'attachment; filename="{sequence_id}.fdm"'})

@@ -1,0 +1,62 @@
+"""Response bodies of the API."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from pydantic import BaseModel, Field
+
+from .db import SequenceRow
+
+
+class KeyframeSummary(BaseModel):
+    name: str
+    kind: str
+    vertices: int
+    faces: int
+    bounds: list[list[float]]
+
+
+class SequenceOut(BaseModel):
+    id: str
+    status: str = Field(description="queued, training, ready, failed or cancelled")
+    created_at: datetime
+    updated_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    times: list[float]
+    extrapolation: list[float] = Field(description="[earliest, latest] t a frame may ask for")
+    keyframes: list[KeyframeSummary]
+    options: dict
+    progress: dict = Field(description="phase, step, percent, elapsed_s, eta_s, losses, curve")
+    attempts: int
+    error: str | None
+    cancel_requested: bool
+    train_seconds: float | None
+    links: dict[str, str]
+
+    @staticmethod
+    def of(row: SequenceRow, window: float) -> "SequenceOut":
+        span = row.times[-1] - row.times[0]
+        base = f"/sequences/{row.id}"
+        return SequenceOut(
+            id=row.id, status=row.status, created_at=row.created_at, updated_at=row.updated_at,
+            started_at=row.started_at, finished_at=row.finished_at, times=row.times,
+            extrapolation=[row.times[0] - window * span, row.times[-1] + window * span],
+            keyframes=[KeyframeSummary(**k) for k in row.keyframes], options=row.options or {},
+            progress=row.progress or {}, attempts=row.attempts, error=row.error,
+            cancel_requested=row.cancel_requested, train_seconds=row.train_seconds,
+            links={"self": base, "frame": f"{base}/frame", "model": f"{base}/model",
+                   "cancel": f"{base}/cancel", "deform": f"{base}/deform"})
+
+
+class SequenceList(BaseModel):
+    items: list[SequenceOut]
+    total: int
+    limit: int
+    offset: int
+
+
+class Health(BaseModel):
+    status: str
+    checks: dict[str, str] = Field(default_factory=dict)

@@ -1,0 +1,53 @@
+"""One settings object for the API and the worker, read from FOURDEFORM_* environment variables."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="FOURDEFORM_", extra="ignore")
+
+    data_dir: Path = Field(Path("./fourdeform-data"), description="embedded mode: all state")
+    database_url: str = Field("", description="SQLAlchemy URL; empty means SQLite in data_dir")
+    broker_url: str = Field("", description="Celery broker; empty means a filesystem broker "
+                                            "in data_dir (embedded mode)")
+    api_key: str | None = Field(None, description="if set, required as X-API-Key")
+    max_upload_bytes: int = 256 * 1024 * 1024
+    max_keyframe_bytes: int = 128 * 1024 * 1024
+    max_deform_points: int = 2_000_000
+    max_resolution: int = 256
+    extrapolation_window: float = Field(
+        0.5, description="frames may be asked up to this share of the keyframe span beyond "
+                         "either end")
+    lease_s: float = 60.0            # a training job's lease; renewed by its heartbeat
+    heartbeat_s: float = 5.0
+    checkpoint_every_s: float = 10.0  # a killed job loses at most this much training
+    max_attempts: int = 3
+    reaper_interval_s: float = 10.0
+    requeue_after_s: float = 120.0   # a queued job untouched this long is sent again
+    train_time_limit_s: float = 3600.0
+    frame_cache_entries: int = 256
+    model_cache_entries: int = 8
+    worker_threads: int | None = None
+
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'fourdeform.db').resolve()}"
+
+    def resolved_broker_url(self) -> str:
+        return self.broker_url or "filesystem://"
+
+    @property
+    def broker_folder(self) -> Path:
+        return (self.data_dir / "broker").resolve()
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

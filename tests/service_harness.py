@@ -1,0 +1,151 @@
+"""Start the real service pieces as separate processes: migrations, API (uvicorn), worker."""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from contextlib import closing
+from pathlib import Path
+
+import httpx
+import numpy as np
+import trimesh
+
+ROOT = Path(__file__).resolve().parents[1]
+POSTGRES_URL = os.environ.get("FOURDEFORM_TEST_POSTGRES",
+                              "postgresql+psycopg://postgres@127.0.0.1:5432/test")
+REDIS_URL = os.environ.get("FOURDEFORM_TEST_REDIS", "redis://127.0.0.1:6379/15")
+
+
+def free_port() -> int:
+    with closing(socket.socket()) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def postgres_available() -> bool:
+    try:
+        import psycopg
+        with psycopg.connect("host=127.0.0.1 port=5432 user=postgres dbname=test",
+                             connect_timeout=2):
+            return True
+    except Exception:
+        return False
+
+
+def redis_available() -> bool:
+    try:
+        import redis
+        return bool(redis.Redis.from_url(REDIS_URL, socket_timeout=2).ping())
+    except Exception:
+        return False
+
+
+class Service:
+    """One API process and (optionally) one worker process over one database and broker."""
+
+    def __init__(self, data_dir: Path, database_url: str = "", broker_url: str = "",
+                 **settings: str) -> None:
+        self.data_dir = data_dir
+        self.env = dict(os.environ)
+        self.env.update({
+            "FOURDEFORM_DATA_DIR": str(data_dir),
+            "FOURDEFORM_DATABASE_URL": database_url,
+            "FOURDEFORM_BROKER_URL": broker_url,
+            "FOURDEFORM_LEASE_S": "6",
+            "FOURDEFORM_HEARTBEAT_S": "1",
+            "FOURDEFORM_REAPER_INTERVAL_S": "1",
+            "FOURDEFORM_REQUEUE_AFTER_S": "8",
+            "FOURDEFORM_WORKER_THREADS": "1",
+            "FOURDEFORM_CHECKPOINT_EVERY_S": "2",
+            "PYTHONUNBUFFERED": "1",
+        })
+        self.env.update({f"FOURDEFORM_{k.upper()}": str(v) for k, v in settings.items()})
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.api: subprocess.Popen | None = None
+        self.worker: subprocess.Popen | None = None
+
+    def migrate(self, target: str = "head", direction: str = "upgrade") -> None:
+        subprocess.run([sys.executable, "-m", "alembic", direction, target], cwd=ROOT,
+                       env=self.env, check=True, capture_output=True, timeout=120)
+
+    def start_api(self) -> None:
+        self.api = subprocess.Popen(
+            [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
+             "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"],
+            cwd=ROOT, env=self.env)
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            try:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        raise RuntimeError("API did not start")
+
+    def start_worker(self) -> None:
+        self.worker = subprocess.Popen(
+            [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
+             "--loglevel", "WARNING", "--queues", "train", "--concurrency", "1",
+             "--pool", "prefork"],
+            cwd=ROOT, env=self.env, start_new_session=True)
+
+    def kill_worker(self) -> None:
+        """SIGKILL the whole worker: the parent and its pool child."""
+        if self.worker is not None:
+            os.killpg(self.worker.pid, signal.SIGKILL)
+            self.worker.wait(timeout=10)
+            self.worker = None
+
+    def stop(self) -> None:
+        if self.worker is not None:
+            try:
+                os.killpg(self.worker.pid, signal.SIGTERM)
+                self.worker.wait(timeout=15)
+            except Exception:
+                self.kill_worker()
+        if self.api is not None:
+            self.api.terminate()
+            self.api.wait(timeout=15)
+
+    def client(self, **kw) -> httpx.Client:
+        return httpx.Client(base_url=self.url, timeout=120, **kw)
+
+
+def sphere_files(shift: float = 0.3, subdivisions: int = 2) -> list[tuple[str, bytes]]:
+    m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=0.3)
+    a = m.export(file_type="ply")
+    b = trimesh.Trimesh(m.vertices + [shift, 0.0, 0.0], m.faces).export(file_type="ply")
+    return [("k0.ply", a), ("k1.ply", b)]
+
+
+def upload(client: httpx.Client, files: list[tuple[str, bytes]], manifest: str | None = None,
+           headers: dict | None = None) -> httpx.Response:
+    parts = [("keyframes", (name, io.BytesIO(data), "application/octet-stream"))
+             for name, data in files]
+    data = {"manifest": manifest} if manifest is not None else None
+    return client.post("/sequences", files=parts, data=data, headers=headers or {})
+
+
+def wait_status(client: httpx.Client, sid: str, statuses: set[str], timeout: float = 180,
+                seen: list | None = None) -> dict:
+    deadline = time.time() + timeout
+    body = {}
+    while time.time() < deadline:
+        body = client.get(f"/sequences/{sid}").json()
+        if seen is not None:
+            seen.append(body)
+        if body["status"] in statuses:
+            return body
+        time.sleep(0.5)
+    raise AssertionError(f"sequence {sid} stuck in {body.get('status')}: {body}")
+
+
+def npy(body: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(body))

@@ -1,0 +1,108 @@
+"""Crashes lose nothing: a killed worker's job resumes from its checkpoint; migrations go both
+ways; the API key and the body limit hold."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, inspect
+
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, postgres_available,
+                             redis_available, sphere_files, upload, wait_status)
+
+
+def _kill_mid_training(svc: Service) -> dict:
+    manifest = json.dumps({"correspondences": "same_order",
+                           "options": {"preset": "draft", "budget_s": 14}})
+    with svc.client() as c:
+        sid = upload(c, sphere_files(), manifest).json()["id"]
+        deadline = time.time() + 90
+        while time.time() < deadline:  # wait until a checkpoint can exist, then kill
+            body = c.get(f"/sequences/{sid}").json()
+            if body["status"] == "training" and body["progress"].get("elapsed_s", 0) > 6:
+                break
+            time.sleep(0.3)
+        percent_at_kill = body["progress"]["percent"]
+        svc.kill_worker()
+        svc.start_worker()
+        final = wait_status(c, sid, {"ready", "failed"}, timeout=180)
+    final["percent_at_kill"] = percent_at_kill
+    return final
+
+
+def test_sigkilled_worker_job_resumes_and_finishes_embedded(tmp_path):
+    svc = Service(tmp_path)
+    svc.migrate()
+    svc.start_api()
+    svc.start_worker()
+    try:
+        final = _kill_mid_training(svc)
+    finally:
+        svc.stop()
+    assert final["status"] == "ready", final
+    assert final["attempts"] == 2
+    assert final["percent_at_kill"] > 20
+    # Resumed, not restarted: checkpoints come every 2 s and the kill came after 6 s of a
+    # 14 s budget, so the second attempt has at most ~10 s of training left.
+    assert final["train_seconds"] < 12.5
+
+
+@pytest.mark.skipif(not (postgres_available() and redis_available()),
+                    reason="PostgreSQL and Redis on 127.0.0.1 are needed")
+def test_sigkilled_worker_job_resumes_and_finishes_on_redis(tmp_path):
+    from test_service import _reset_postgres, _reset_redis
+    _reset_postgres()
+    _reset_redis()
+    svc = Service(tmp_path, POSTGRES_URL, REDIS_URL)
+    svc.migrate()
+    svc.start_api()
+    svc.start_worker()
+    try:
+        final = _kill_mid_training(svc)
+    finally:
+        svc.stop()
+    assert final["status"] == "ready" and final["attempts"] == 2
+
+
+def test_migrations_upgrade_and_downgrade_sqlite(tmp_path):
+    svc = Service(tmp_path)
+    svc.migrate()
+    url = f"sqlite:///{tmp_path / 'fourdeform.db'}"
+    assert {"sequences", "blobs", "workers"} <= set(inspect(create_engine(url)).get_table_names())
+    svc.migrate("base", "downgrade")
+    assert set(inspect(create_engine(url)).get_table_names()) <= {"alembic_version"}
+    svc.migrate()
+
+
+@pytest.mark.skipif(not postgres_available(), reason="PostgreSQL on 127.0.0.1 is needed")
+def test_migrations_upgrade_and_downgrade_postgres(tmp_path):
+    from test_service import _reset_postgres
+    _reset_postgres()
+    svc = Service(tmp_path, POSTGRES_URL)
+    svc.migrate()
+    engine = create_engine(POSTGRES_URL)
+    assert {"sequences", "blobs", "workers"} <= set(inspect(engine).get_table_names())
+    svc.migrate("base", "downgrade")
+    assert "sequences" not in inspect(engine).get_table_names()
+    engine.dispose()
+
+
+def test_api_key_and_body_limit(tmp_path):
+    svc = Service(tmp_path, api_key="s3cret", max_upload_bytes=50_000)
+    svc.migrate()
+    svc.start_api()
+    try:
+        with svc.client() as c:
+            assert c.get("/healthz").status_code == 200
+            r = c.get("/sequences")
+            assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
+            assert c.get("/sequences", headers={"X-API-Key": "wrong"}).status_code == 401
+            assert c.get("/sequences", headers={"X-API-Key": "s3cret"}).status_code == 200
+            big = upload(c, sphere_files(subdivisions=4), None, {"X-API-Key": "s3cret"})
+            assert big.status_code == 413
+            assert big.headers["content-type"] == "application/problem+json"
+    finally:
+        svc.stop()

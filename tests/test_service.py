@@ -1,0 +1,212 @@
+"""The service over real HTTP, with a real Celery worker: embedded (SQLite + filesystem
+broker) and production-shaped (PostgreSQL + Redis)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, npy, postgres_available,
+                             redis_available, sphere_files, upload, wait_status)
+
+TRAIN = json.dumps({"correspondences": "same_order",
+                    "options": {"preset": "draft", "budget_s": 6}})
+
+
+def _reset_postgres() -> None:
+    import psycopg
+    with psycopg.connect("host=127.0.0.1 port=5432 user=postgres dbname=test",
+                         autocommit=True) as conn:
+        conn.execute("DROP TABLE IF EXISTS blobs, workers, sequences, alembic_version CASCADE")
+
+
+def _reset_redis() -> None:
+    import redis
+    redis.Redis.from_url(REDIS_URL).flushdb()
+
+
+@pytest.fixture(scope="module", params=["embedded", "postgres+redis"])
+def service(request, tmp_path_factory):
+    if request.param == "embedded":
+        svc = Service(tmp_path_factory.mktemp("embedded"))
+    else:
+        if not (postgres_available() and redis_available()):
+            pytest.skip("PostgreSQL on 127.0.0.1:5432 (db test) and Redis on :6379 are needed")
+        _reset_postgres()
+        _reset_redis()
+        svc = Service(tmp_path_factory.mktemp("prod"), POSTGRES_URL, REDIS_URL)
+    svc.migrate()
+    svc.start_api()
+    svc.start_worker()
+    yield svc
+    svc.stop()
+
+
+@pytest.fixture(scope="module")
+def trained(service):
+    with service.client() as c:
+        r = upload(c, sphere_files(), TRAIN)
+        assert r.status_code == 202, r.text
+        sid = r.json()["id"]
+        assert r.headers["location"] == f"/sequences/{sid}"
+        seen: list = []
+        body = wait_status(c, sid, {"ready", "failed"}, seen=seen)
+    assert body["status"] == "ready", body
+    return sid, seen
+
+
+def test_training_reports_progress_and_finishes(service, trained):
+    sid, seen = trained
+    percents = [b["progress"].get("percent", 0) for b in seen]
+    assert percents == sorted(percents)
+    assert any(b["status"] == "training" for b in seen) or seen[0]["status"] == "ready"
+    with service.client() as c:
+        body = c.get(f"/sequences/{sid}").json()
+        assert body["attempts"] == 1 and body["progress"]["percent"] == 100.0
+        assert body["progress"]["curve"], "a loss curve is recorded"
+        assert body["keyframes"][0] == {"name": "k0.ply", "kind": "mesh", "vertices": 162,
+                                        "faces": 320, "bounds": body["keyframes"][0]["bounds"]}
+
+
+def test_polling_with_etag_gets_304(service, trained):
+    sid, _ = trained
+    with service.client() as c:
+        r = c.get(f"/sequences/{sid}")
+        etag = r.headers["etag"]
+        again = c.get(f"/sequences/{sid}", headers={"If-None-Match": etag})
+        assert again.status_code == 304 and again.content == b""
+
+
+def test_frames_inside_and_beyond_the_keyframes(service, trained):
+    sid, _ = trained
+    with service.client() as c:
+        r = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "points",
+                                                      "format": "npy"})
+        assert r.status_code == 200 and r.headers["x-extrapolated"] == "false"
+        pts = npy(r.content)
+        assert pts.shape == (162, 3)
+        assert pts.mean(0)[0] == pytest.approx(0.15, abs=0.06)
+        r = c.get(f"/sequences/{sid}/frame", params={"t": 1.3, "kind": "points",
+                                                      "format": "npy"})
+        assert r.headers["x-extrapolated"] == "true"
+        assert npy(r.content).mean(0)[0] > 0.3
+        mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "resolution": 32})
+        assert mesh.status_code == 200 and mesh.headers["content-type"] == "model/gltf-binary"
+        assert mesh.headers["x-cache"] == "miss"
+        loaded = trimesh.load(trimesh.util.wrap_as_stream(mesh.content), file_type="glb")
+        assert sum(len(g.faces) for g in loaded.geometry.values()) > 50
+        cached = c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "resolution": 32})
+        assert cached.headers["x-cache"] == "hit" and cached.content == mesh.content
+        assert c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "resolution": 32},
+                     headers={"If-None-Match": cached.headers["etag"]}).status_code == 304
+        adv = c.get(f"/sequences/{sid}/frame", params={"t": 0.7, "kind": "advected",
+                                                        "format": "json"}).json()
+        assert len(adv["faces"]) == 320 and adv["t"] == 0.7
+
+
+@pytest.mark.parametrize("params,status,text", [
+    ({"t": 99}, 422, "outside the allowed window"),
+    ({"t": "nan"}, 422, "finite"),
+    ({"t": 0.5, "kind": "voxels"}, 422, "kind"),
+    ({"t": 0.5, "resolution": 100000}, 422, "resolution"),
+    ({}, 422, "t"),
+])
+def test_bad_frame_requests_are_problems(service, trained, params, status, text):
+    sid, _ = trained
+    with service.client() as c:
+        r = c.get(f"/sequences/{sid}/frame", params=params)
+        assert r.status_code == status
+        assert r.headers["content-type"] == "application/problem+json"
+        assert text in r.json()["detail"]
+
+
+def test_deform_an_untrained_scan(service, trained):
+    sid, _ = trained
+    scan = trimesh.creation.icosphere(subdivisions=3, radius=0.29)
+    with service.client() as c:
+        r = c.post(f"/sequences/{sid}/deform",
+                   files={"file": ("scan.ply", scan.export(file_type="ply"))},
+                   data={"t": "1.0", "keyframe": "0", "format": "json"})
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert len(body["faces"]) == len(scan.faces)
+        assert np.asarray(body["vertices"]).mean(0)[0] == pytest.approx(0.3, abs=0.06)
+        many = c.post(f"/sequences/{sid}/deform",
+                      files={"file": ("scan.ply", scan.export(file_type="ply"))},
+                      data={"t": "[0.0, 0.5, 1.0]", "format": "npy"})
+        assert npy(many.content).shape == (3 * len(scan.vertices), 3)
+
+
+def test_model_export_list_and_delete(service, trained):
+    from core import artifact
+    sid, _ = trained
+    with service.client() as c:
+        model = artifact.loads(c.get(f"/sequences/{sid}/model").content)
+        assert model.timeline.end == 1.0
+        listed = c.get("/sequences", params={"status": "ready"}).json()
+        assert sid in [s["id"] for s in listed["items"]] and listed["total"] >= 1
+        # A second sequence, cancelled while queued or training, then deleted.
+        r = upload(c, sphere_files(0.2), json.dumps({"correspondences": "same_order",
+                                                     "options": {"budget_s": 60}}))
+        other = r.json()["id"]
+        assert c.post(f"/sequences/{other}/cancel").status_code == 200
+        assert wait_status(c, other, {"cancelled"}, timeout=60)["status"] == "cancelled"
+        assert c.get(f"/sequences/{other}/frame", params={"t": 0.5}).status_code == 409
+        assert c.delete(f"/sequences/{other}").status_code == 204
+        assert c.get(f"/sequences/{other}").status_code == 404
+
+
+def test_idempotency_key(service):
+    with service.client() as c:
+        key = {"Idempotency-Key": "upload-42"}
+        manifest = json.dumps({"correspondences": "same_order",
+                               "options": {"budget_s": 1, "preset": "draft"}})
+        first = upload(c, sphere_files(0.1), manifest, key)
+        again = upload(c, sphere_files(0.1), manifest, key)
+        assert first.status_code == again.status_code == 202
+        assert first.json()["id"] == again.json()["id"]
+        other = upload(c, sphere_files(0.25), manifest, key)
+        assert other.status_code == 409
+
+
+@pytest.mark.parametrize("files,manifest,text", [
+    ([("a.ply", b"")], None, "at least 2 keyframes"),
+    ([("a.ply", b""), ("b.ply", b"")], None, "empty"),
+    ([("a.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n"),
+      ("b.ply", b"x")], None, "cannot parse"),
+    ([("a.exe", b"MZ"), ("b.ply", b"x")], None, "unsupported format"),
+    ("spheres", "{not json", "not valid JSON"),
+    ("spheres", json.dumps({"times": [0, 0]}), "strictly increasing"),
+    ("spheres", json.dumps({"times": [0, 1, 2]}), "expected 2 keyframe times"),
+    ("spheres", json.dumps({"correspondences": [[[0, 99999]]]}), "target index"),
+    ("spheres", json.dumps({"options": {"budget_s": -1}}), "budget_s"),
+    ("spheres", json.dumps({"frobnicate": 1}), "frobnicate"),
+])
+def test_bad_uploads_are_4xx_problems_and_store_nothing(service, files, manifest, text):
+    files = sphere_files() if files == "spheres" else files
+    with service.client() as c:
+        before = c.get("/sequences").json()["total"]
+        r = upload(c, files, manifest)
+        assert 400 <= r.status_code < 500, r.text
+        assert r.headers["content-type"] == "application/problem+json"
+        assert text in r.json()["detail"]
+        assert c.get("/sequences").json()["total"] == before
+
+
+def test_unknown_sequence_is_404_problem(service):
+    with service.client() as c:
+        r = c.get("/sequences/nope")
+        assert r.status_code == 404 and r.json()["status"] == 404
+
+
+def test_readiness_sees_database_broker_and_worker(service):
+    with service.client() as c:
+        deadline = __import__("time").time() + 30
+        while True:
+            body = c.get("/readyz").json()
+            if body["status"] == "ok" or __import__("time").time() > deadline:
+                break
+        assert body["checks"] == {"database": "ok", "worker": "ok", "broker": "ok"}

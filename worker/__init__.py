@@ -1,0 +1,1 @@
+"""The Celery worker: thin tasks that load a job, call the core engine, persist the result."""

@@ -1,0 +1,94 @@
+"""What a training job does: claim the row, train through the core engine, store the model.
+
+Progress and the lease are written every ``heartbeat_s``; a checkpoint is stored on the same
+schedule as the engine makes them, so a job whose worker is killed resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from app import jobs
+from app.db import session_factory
+from app.sequences import load_sequence, train_config
+from app.settings import get_settings
+from core import artifact
+from core.keyframes import InvalidInput
+from core.train import Progress, TrainingCancelled, train
+
+log = logging.getLogger(__name__)
+CHECKPOINT = "checkpoint"
+MODEL = "model"
+CURVE_POINTS = 200
+
+
+def job_store() -> jobs.JobStore:
+    return jobs.JobStore(session_factory(get_settings().resolved_database_url()))
+
+
+def reap_once(store: jobs.JobStore) -> list[str]:
+    settings = get_settings()
+    resend = store.reap(settings.max_attempts, settings.requeue_after_s)
+    if resend:
+        from worker.tasks import train_sequence
+        for sid in resend:
+            train_sequence.delay(sid)
+    return resend
+
+
+def run_training(sequence_id: str, worker: str) -> str:
+    settings = get_settings()
+    store = job_store()
+    claim = store.claim(sequence_id, worker, settings.lease_s, settings.max_attempts)
+    if claim is None:
+        return "not claimed"  # finished, cancelled, deleted, or another worker holds it
+    try:
+        seq = load_sequence(store, sequence_id, claim.n_keyframes, claim.times, claim.options)
+        cfg = train_config(claim.options).with_overrides(
+            checkpoint_every_s=settings.checkpoint_every_s)
+    except InvalidInput as exc:
+        store.finish(sequence_id, worker, "failed", error=str(exc))
+        return "failed"
+    last = [0.0]
+    latest: dict = {}
+    curve: list[list[float]] = []  # (step, total loss) for the dashboard's loss plot
+
+    def on_progress(p: Progress) -> bool:
+        latest.update(progress_dict(p, claim.attempt))
+        now = time.monotonic()
+        if now - last[0] < settings.heartbeat_s and p.fraction < 1.0:
+            return False
+        last[0] = now
+        curve.append([p.step, float(f"{p.losses.get('total', 0.0):.4g}")])
+        if len(curve) > CURVE_POINTS:
+            del curve[1::2]  # keep the whole run at half the density
+        latest["curve"] = list(curve)
+        return store.heartbeat(sequence_id, worker, settings.lease_s, dict(latest))
+
+    def on_checkpoint(blob: bytes) -> None:
+        store.put_blob(sequence_id, CHECKPOINT, blob)
+
+    t0 = time.perf_counter()
+    try:
+        result = train(seq, cfg, on_progress=on_progress, on_checkpoint=on_checkpoint,
+                       resume_from=store.get_blob(sequence_id, CHECKPOINT))
+    except TrainingCancelled:
+        store.finish(sequence_id, worker, "cancelled", progress=latest or None)
+        return "cancelled"
+    except InvalidInput as exc:
+        store.finish(sequence_id, worker, "failed", error=str(exc))
+        return "failed"
+    store.put_blob(sequence_id, MODEL, artifact.dumps(result.model))
+    done = dict(latest, phase="done", percent=100.0, eta_s=0.0)
+    store.finish(sequence_id, worker, "ready", progress=done,
+                 train_seconds=time.perf_counter() - t0)
+    return "ready"
+
+
+def progress_dict(p: Progress, attempt: int) -> dict:
+    return {"phase": p.phase, "step": p.step, "percent": round(100 * p.fraction, 1),
+            "elapsed_s": round(p.elapsed_s, 1),
+            "eta_s": None if p.eta_s is None else round(p.eta_s, 1),
+            "losses": {k: float(f"{v:.4g}") for k, v in p.losses.items()},
+            "attempt": attempt}
