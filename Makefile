@@ -22,6 +22,7 @@ demo: install
 
 test: install
 	bash scripts/ensure-services.sh
+	bash scripts/ensure-chromium.sh
 	$(BIN)/python -m pytest
 
 bench: install

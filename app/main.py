@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from fastapi import Depends, FastAPI, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
 
 from . import problems
 from .cache import LRU
@@ -13,6 +16,7 @@ from .jobs import JobStore
 from .routes import frames, health, sequences
 from .settings import Settings, get_settings
 
+STATIC = Path(__file__).resolve().parent / "static"
 DESCRIPTION = """Keyframe point clouds or meshes in, a continuous 4D shape out (4Deform).
 
 POST a sequence of keyframes; a worker trains one model for it; then ask for the mesh or the
@@ -39,6 +43,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                  "instance": request.url.path},
                 status_code=413, media_type=problems.MEDIA_TYPE)
         return await call_next(request)
+
+    # The dashboard's files are public; the API calls it makes carry the key when one is set.
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/", include_in_schema=False)
+    def dashboard() -> FileResponse:
+        return FileResponse(STATIC / "index.html")
 
     secured = [Depends(require_api_key)]
     app.include_router(health.router)

@@ -17,6 +17,7 @@ NORMALISED_HALF_EXTENT = 0.8
 class NetworkConfig:
     latent_dim: int = 16            # per keyframe; a pair is conditioned on 2·latent_dim
     latent_init_std: float = 0.1
+    time_scale: float = 4.0         # s is fed to both nets as time_scale·s
     implicit_hidden: int = 96
     implicit_layers: int = 4
     implicit_beta: float = 100.0    # softplus sharpness of φ
@@ -42,6 +43,7 @@ class LossWeights:
     normals: float = 10.0            # 1 − cos(∇φ, n) where normals are known
     eikonal: float = 10.0            # (‖∇φ‖ − 1)² on near-surface and box samples
     surface_area: float = 1.0        # exp(−a|φ|) on box samples (minimal area)
+    distance: float = 100.0          # truncated unsigned distance on box samples at keyframes
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,8 @@ class TrainConfig:
     batch_surface: int = 256         # surface samples per keyframe side
     batch_near: int = 128            # near-surface samples per keyframe side
     batch_box: int = 512             # uniform box samples per step
+    batch_box_keyframe: int = 128    # box samples per keyframe side with known distance
+    distance_truncation: float = 0.1
     smoothness_stride: int = 4       # ΔV on every n-th flow point (and all box samples)
     max_pairs_per_step: int = 4      # long sequences draw this many pairs per step
     pool_size: int = 20000           # surface samples drawn once per keyframe

@@ -124,6 +124,17 @@ def eikonal_loss(grad_phi: Tensor) -> Tensor:
     return ((grad_phi.norm(dim=-1) - 1.0) ** 2).mean()
 
 
+def distance_loss(phi: Tensor, distance: Tensor, truncation: float) -> Tensor:
+    """Truncated distance fit: mean (min(|φ|, τ) − min(d, τ))² on box samples at a keyframe,
+    d the unsigned distance to the keyframe's samples.
+
+    Not in the paper; it pins φ's magnitude away from the data, which the eikonal term alone
+    leaves free, so no spurious sheets of φ = 0 survive at a CPU budget. Truncation keeps it
+    neutral far away (only |φ| ≥ τ is asked) and tolerant of open or partial scans.
+    """
+    return ((phi.abs().clamp_max(truncation) - distance.clamp_max(truncation)) ** 2).mean()
+
+
 def surface_area_loss(phi: Tensor, sharpness: float) -> Tensor:
     """Minimal surface area: mean exp(−a|φ|) on box samples; removes spurious sheets."""
     return torch.exp(-sharpness * phi.abs()).mean()

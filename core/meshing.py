@@ -91,7 +91,7 @@ def implicit_mesh_normalised(model: ShapeModel, t: float, resolution: int = 128,
     if not (grid.min() < 0.0 < grid.max()):
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), stats
     verts, faces, _, _ = measure.marching_cubes(grid, 0.0, spacing=(h, h, h),
-                                                gradient_direction="ascent")
+                                                gradient_direction="descent")  # outward normals for φ < 0 inside
     return verts + lo, faces.astype(np.int64), stats
 
 

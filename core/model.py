@@ -62,15 +62,17 @@ class FourDeformNet(nn.Module):
         self.velocity = velocity_field(nc.latent_dim, nc.velocity_hidden, nc.velocity_layers,
                                        nc.velocity_out_scale, nc.velocity_position_scale)
         self.latents = nn.Parameter(torch.randn(n_keyframes, nc.latent_dim) * nc.latent_init_std)
+        # Time enters scaled: φ's time weights start at zero, and a larger input lets them
+        # learn a surface that sweeps across space within one pair in few steps.
+        self.time_scale = float(nc.time_scale)
 
     def pair_code(self, pairs: Tensor) -> Tensor:
         """(N,) pair indices → (N, 2·latent_dim) codes z_p ⊕ z_{p+1}."""
         return torch.cat([self.latents[pairs], self.latents[pairs + 1]], dim=-1)
 
-    @staticmethod
-    def _inputs(x: Tensor, s: Tensor, code: Tensor) -> Tensor:
+    def _inputs(self, x: Tensor, s: Tensor, code: Tensor) -> Tensor:
         s = torch.as_tensor(s, dtype=x.dtype).reshape(-1, 1).expand(len(x), 1)
-        return torch.cat([x, s, code], dim=-1)
+        return torch.cat([x, self.time_scale * s, code], dim=-1)
 
     def phi(self, x: Tensor, s: Tensor, code: Tensor) -> Tensor:
         return self.implicit(self._inputs(x, s, code)).squeeze(-1)
@@ -84,7 +86,7 @@ class FourDeformNet(nn.Module):
             inp.requires_grad_(True)
         phi = self.implicit(inp)
         (grad,) = torch.autograd.grad(phi.sum(), inp, create_graph=create_graph)
-        return phi.squeeze(-1), grad[:, :3], grad[:, 3]
+        return phi.squeeze(-1), grad[:, :3], grad[:, 3] * self.time_scale
 
     def v(self, x: Tensor, s: Tensor, code: Tensor) -> Tensor:
         return self.velocity(self._inputs(x, s, code))

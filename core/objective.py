@@ -45,6 +45,9 @@ class Batch:
     tgt_near: Rows
     box: Rows
     box_s: Tensor
+    key_box: Rows             # box samples at a keyframe (s = 0 or 1) ...
+    key_box_s: Tensor
+    key_box_dist: Tensor      # ... with their unsigned distance to it
 
 
 def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
@@ -52,23 +55,34 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
     def tag(x: Tensor, p: PairData) -> Rows:
         return Rows(x, torch.full((len(x),), p.index, dtype=torch.long))
 
-    match, mt, mw, ss, sn, sno, ts, tn, tno = ([] for _ in range(9))
+    # Batch sizes are per step: a step over several pairs shares them, so its cost does not
+    # grow with the length of the sequence.
+    share = 1.0 / len(pairs)
+    n_match, n_surf, n_near, n_key_box = (max(16, int(round(n * share))) for n in (
+        cfg.batch_matches, cfg.batch_surface, cfg.batch_near, cfg.batch_box_keyframe))
+    match, mt, mw, ss, sn, sno, ts, tn, tno, kb, kbs, kbd = ([] for _ in range(12))
     for p in pairs:
-        i = draw(len(p.match_source), cfg.batch_matches, gen)
+        for pool, side in ((p.source, 0.0), (p.target, 1.0)):
+            x = box_samples(lo, hi, n_key_box, gen)
+            kb.append(tag(x, p))
+            kbs.append(torch.full((len(x),), side))
+            kbd.append(pool.distance(x))
+        i = draw(len(p.match_source), n_match, gen)
         match.append(tag(p.match_source[i], p))
         mt.append(p.match_target[i])
         mw.append(p.match_weight[i])
         for pool, surf, near, nrm in ((p.source, ss, sn, sno), (p.target, ts, tn, tno)):
-            j = draw(len(pool), cfg.batch_surface, gen)
+            j = draw(len(pool), n_surf, gen)
             surf.append(tag(pool.points[j], p))
             nrm.append(None if pool.normals is None else pool.normals[j])
-            k = draw(len(pool), cfg.batch_near, gen)
+            k = draw(len(pool), n_near, gen)
             near.append(tag(near_samples(pool, k, gen), p))
     box_pairs = torch.tensor([p.index for p in pairs])[draw(len(pairs), cfg.batch_box, gen)]
     box = Rows(box_samples(lo, hi, cfg.batch_box, gen), box_pairs)
     return Batch(Rows.cat(match), torch.cat(mt), torch.cat(mw), Rows.cat(ss), _cat_or_none(sno),
                  Rows.cat(sn), Rows.cat(ts), _cat_or_none(tno), Rows.cat(tn), box,
-                 torch.rand(cfg.batch_box, generator=gen))
+                 torch.rand(cfg.batch_box, generator=gen), Rows.cat(kb), torch.cat(kbs),
+                 torch.cat(kbd))
 
 
 def _cat_or_none(parts: list[Tensor | None]) -> Tensor | None:
@@ -149,7 +163,9 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
         (batch.tgt_surface, torch.ones(len(batch.tgt_surface.x))),
         (batch.tgt_near, torch.ones(len(batch.tgt_near.x))),
         (batch.box, batch.box_s),
+        (batch.key_box, batch.key_box_s),
     ]
+    first_level = len(blocks)
     if couple:
         for x, s in zip(flow.levels[1:], flow.s[1:]):
             blocks.append((Rows(x, flowing.pair), torch.full((len(x),), s)))
@@ -172,10 +188,11 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
     if normal_terms:
         out["normals"] = torch.stack(normal_terms).mean()
     out["surface_area"] = L.surface_area_loss(phis[3], cfg.surface_area_sharpness)
-    eik_grads = [grads[0][n_on:], grads[2], grads[3]]
+    out["distance"] = L.distance_loss(phis[4], batch.key_box_dist, cfg.distance_truncation)
+    eik_grads = [grads[0][n_on:], grads[2], grads[3], grads[4]]
 
     if couple:
-        levels = [0] + list(range(4, len(blocks)))
+        levels = [0] + list(range(first_level, len(blocks)))
         out["surface_flow"] = L.surface_loss(torch.cat([phis[i][:n_on] for i in levels[1:]]))
         out["level_set"] = L.level_set_residual(
             torch.cat([phis[i] for i in levels]), torch.cat([grads[i] for i in levels]),

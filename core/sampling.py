@@ -23,6 +23,11 @@ class SurfacePool:
     points: Tensor            # (P, 3) normalised
     normals: Tensor | None    # (P, 3) unit, or None when unknown
     sigma: Tensor             # (P,) near-sample spread
+    tree: cKDTree             # over ``points``: unsigned distance to the keyframe
+
+    def distance(self, x: Tensor) -> Tensor:
+        d, _ = self.tree.query(x.numpy())
+        return torch.as_tensor(d, dtype=torch.float32)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -57,7 +62,8 @@ def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) ->
     to = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
     if normals is not None:
         normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    return SurfacePool(to(pts), None if normals is None else to(normals), to(sigma))
+    return SurfacePool(to(pts), None if normals is None else to(normals), to(sigma),
+                       cKDTree(pts))
 
 
 def local_sigma(points: np.ndarray, knn: int) -> np.ndarray:

@@ -131,3 +131,10 @@ def test_matching_is_weighted_squared_distance():
     b = torch.tensor([[1.0, 0, 0], [0, 2.0, 0]])
     assert L.matching_loss(a, b) == pytest.approx(2.5)
     assert L.matching_loss(a, b, torch.tensor([1.0, 0.0])) == pytest.approx(1.0)
+
+
+def test_truncated_distance_fit():
+    phi = torch.tensor([0.05, -0.05, 0.5, -0.3])
+    d = torch.tensor([0.05, 0.05, 2.0, 0.0])
+    # Far away only |φ| ≥ τ is asked; a spurious zero (last) is penalised.
+    assert L.distance_loss(phi, d, truncation=0.1) == pytest.approx((0 + 0 + 0 + 0.01) / 4)

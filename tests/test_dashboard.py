@@ -1,0 +1,67 @@
+"""The dashboard in a real browser (Debian's Chromium driven by Playwright, no browser
+download): upload a sequence through the form, watch progress move, see a frame rendered."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from service_harness import Service, sphere_files
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed "
+                                "(.ci/run installs it: apt-get install chromium)")
+
+
+def test_upload_watch_and_view(tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    for name, data in sphere_files(shift=0.3, subdivisions=3):
+        (tmp_path / name).write_bytes(data)
+    svc = Service(tmp_path / "data")
+    svc.migrate()
+    svc.start_api()
+    svc.start_worker()
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(
+                executable_path=CHROMIUM,
+                args=["--no-sandbox", "--disable-gpu", "--use-gl=angle", "--use-angle=swiftshader",
+                      "--enable-unsafe-swiftshader", "--disable-background-networking",
+                      "--disable-component-update", "--no-first-run", "--disable-sync"])
+            page = browser.new_page(viewport={"width": 1366, "height": 860})
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(svc.url + "/#/new")
+            page.set_input_files("#files", [str(tmp_path / "k0.ply"), str(tmp_path / "k1.ply")])
+            page.select_option("#preset", "draft")
+            page.fill("#budget", "10")
+            page.click("#submit")
+            page.wait_for_url("**/#/seq/*", timeout=30_000)
+            # Progress moves: the bar widens while training.
+            page.wait_for_function(
+                "() => parseFloat(document.querySelector('#job-bar').style.width) > 0",
+                timeout=90_000)
+            page.wait_for_selector("#job-status.ready", timeout=120_000)
+            page.wait_for_selector("#viewer[data-loaded='true']", timeout=60_000)
+            page.wait_for_timeout(500)
+            png = page.locator("#viewer canvas").screenshot(path=str(tmp_path / "viewer.png"))
+            shot_dir = os.environ.get("FOURDEFORM_SCREENSHOT_DIR")
+            page.screenshot(path=os.path.join(shot_dir or str(tmp_path), "dashboard.png"))
+            # The list shows the job as ready.
+            page.goto(svc.url + "/#/")
+            page.wait_for_selector("#jobs .badge.ready", timeout=10_000)
+            browser.close()
+        assert not errors, errors
+        import io
+        from PIL import Image
+        img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+        background = np.median(img.reshape(-1, 3), axis=0)
+        # The viewer's background is a soft gradient; the shape is a saturated blue.
+        shape = (np.abs(img - background).sum(-1) > 60).mean()
+        assert shape > 0.01, f"only {shape:.2%} of the canvas differs from the background"
+    finally:
+        svc.stop()

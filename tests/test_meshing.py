@@ -1,0 +1,47 @@
+"""Coarse-to-fine marching cubes against an analytic field."""
+
+import numpy as np
+import torch
+
+from core.config import TrainConfig
+from core.keyframes import Keyframe, Normalisation
+from core.meshing import implicit_mesh_normalised, largest_component
+from core.model import FourDeformNet, ShapeModel, Timeline
+from core.metrics import surface_area
+
+
+class _TwoSpheres(torch.nn.Module):
+    """φ = distance to two spheres (a topology the mesher must keep whole)."""
+
+    def forward(self, inputs):
+        x = inputs[:, :3]
+        a = (x - torch.tensor([-0.3, 0.0, 0.0])).norm(dim=1) - 0.2
+        b = (x - torch.tensor([0.35, 0.0, 0.0])).norm(dim=1) - 0.1
+        return torch.minimum(a, b).unsqueeze(-1)
+
+
+def _model():
+    net = FourDeformNet(2, TrainConfig())
+    net.implicit = _TwoSpheres()
+    with torch.no_grad():  # a still velocity field
+        net.velocity.linears[-1].weight.zero_()
+        net.velocity.linears[-1].bias.zero_()
+    pts = np.random.default_rng(0).uniform(-0.5, 0.5, (500, 3))
+    kf = Keyframe(pts)
+    return ShapeModel(net, Timeline(np.array([0.0, 1.0])), Normalisation(np.zeros(3), 1.0),
+                      [kf, kf], TrainConfig())
+
+
+def test_coarse_to_fine_mesh_is_exact_and_cheap():
+    verts, faces, stats = implicit_mesh_normalised(_model(), 0.5, resolution=96)
+    area = surface_area(verts, faces)
+    assert area == np.float64(area)
+    assert abs(area - 4 * np.pi * (0.2 ** 2 + 0.1 ** 2)) < 0.02
+    assert stats.evaluated < 0.5 * stats.dense
+    # outward normals: positive volume
+    import trimesh
+    mesh = trimesh.Trimesh(verts, faces)
+    assert mesh.volume > 0
+    assert len(mesh.split(only_watertight=False)) == 2
+    v1, f1 = largest_component(verts, faces)
+    assert abs(surface_area(v1, f1) - 4 * np.pi * 0.04) < 0.02
