@@ -66,7 +66,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
     kfs = [Keyframe(v, sc.faces) for v in sc.keyframes]
     corr = [subsample_correspondence(same_order_correspondence(a, b), fraction, rng)
             for a, b in zip(kfs[:-1], kfs[1:])]
-    cfg = TrainConfig(budget_s=budget, steps=100000, seed=seed)
+    cfg = TrainConfig(budget_s=budget * (len(kfs) - 1), steps=100000, seed=seed)
     t0 = time.perf_counter()
     result = train(Sequence(kfs, sc.key_times, corr), cfg)
     train_s = time.perf_counter() - t0
@@ -144,7 +144,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=Path("../shared/data/human-13k"))
     ap.add_argument("--scenarios", default="pair,sequence,large")
-    ap.add_argument("--budget", type=float, default=120.0)
+    ap.add_argument("--budget", type=float, default=120.0,
+                    help="training seconds per pair of keyframes (a sequence of K keyframes "
+                         "gets K-1 times this)")
     ap.add_argument("--fraction", type=float, default=0.1)
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)

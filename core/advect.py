@@ -43,7 +43,7 @@ def segments(timeline: Timeline, t_from: float, t_to: float) -> Iterator[tuple[i
 
 @torch.inference_mode()
 def advect_normalised(model: ShapeModel, x: Tensor, t_from: float, t_to: float,
-                      steps_per_pair: int = 8, method: str = "midpoint",
+                      steps_per_pair: int = 6, method: str = "midpoint",
                       extrapolation: str = "hold") -> Tensor:
     """Advect (N, 3) normalised points from caller time t_from to t_to."""
     if method not in INTEGRATORS:
@@ -85,7 +85,7 @@ def _step(vel, x: Tensor, s: float, h: float, method: str) -> Tensor:
 
 
 def advect(model: ShapeModel, points: np.ndarray, t_from: float, t_to: float,
-           steps_per_pair: int = 8, method: str = "midpoint",
+           steps_per_pair: int = 6, method: str = "midpoint",
            extrapolation: str = "hold") -> np.ndarray:
     """Advect (N, 3) points in caller coordinates; returns caller coordinates (float64)."""
     norm = model.normalisation

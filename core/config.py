@@ -56,12 +56,13 @@ class TrainConfig:
     surface_area_sharpness: float = 100.0
     flow_steps: int = 4              # integration steps across one pair during training
     flow_integrator: str = "midpoint"
+    symmetric_matching: bool = True  # also match targets carried back to s = 0
     steps: int = 3000                # upper bound on optimiser steps
     budget_s: float | None = 120.0   # wall-time budget; progress is time-based when set
     warmup_fraction: float = 0.15    # velocity warm-up (φ fits keyframes alone meanwhile)
     ramp_fraction: float = 0.25      # then the coupling weight ramps 0 → 1 over this fraction
     finetune_fraction: float = 0.1   # last fraction: φ only, V and latents frozen
-    learning_rate: float = 5e-3      # velocity net and latent codes
+    learning_rate: float = 1e-2      # velocity net and latent codes
     implicit_learning_rate: float = 2e-3
     final_lr_fraction: float = 0.1   # cosine decay of the learning rate down to this fraction
     batch_matches: int = 384         # per pair and step

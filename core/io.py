@@ -45,8 +45,8 @@ def read_keyframe(data: bytes, name: str) -> Keyframe:
         raise InvalidInput(f"{name}: file is empty")
     try:
         kf = _read(data, fmt)
-    except InvalidInput:
-        raise
+    except InvalidInput as exc:
+        raise InvalidInput(f"{name}: {exc}") from None
     except Exception as exc:  # trimesh and numpy raise many kinds on malformed input
         raise InvalidInput(f"{name}: cannot parse as {fmt}: {_short(exc)}") from None
     return kf.validated(name)
@@ -69,6 +69,8 @@ def _read(data: bytes, fmt: str) -> Keyframe:
         if arr.shape[1] not in (3, 6):
             raise InvalidInput(f"an .xyz point cloud needs 3 or 6 columns, got {arr.shape[1]}")
         return Keyframe(arr[:, :3], None, arr[:, 3:6] if arr.shape[1] == 6 else None)
+    if fmt == "ply":
+        _check_ply_header(data)
     loaded = trimesh.load(io.BytesIO(data), file_type=fmt, process=False)
     if isinstance(loaded, trimesh.Scene):
         geoms = [g for g in loaded.dump() if hasattr(g, "vertices")] if loaded.geometry else []
@@ -81,6 +83,20 @@ def _read(data: bytes, fmt: str) -> Keyframe:
     if isinstance(loaded, trimesh.PointCloud):
         return Keyframe(np.asarray(loaded.vertices))
     raise InvalidInput(f"unsupported geometry {type(loaded).__name__}")
+
+
+PLY_FORMATS = (b"ascii", b"binary_little_endian", b"binary_big_endian")
+
+
+def _check_ply_header(data: bytes) -> None:
+    """trimesh reads an unknown PLY format as binary; refuse what the PLY spec does not know."""
+    head = data[:4096]
+    if not head.startswith(b"ply") or b"end_header" not in head:
+        raise InvalidInput("not a PLY file: missing 'ply' magic or 'end_header'")
+    for line in head.split(b"end_header")[0].splitlines():
+        parts = line.split()
+        if parts[:1] == [b"format"] and (len(parts) < 2 or parts[1] not in PLY_FORMATS):
+            raise InvalidInput(f"unknown PLY format {line.decode(errors='replace').strip()!r}")
 
 
 def _short(exc: Exception) -> str:

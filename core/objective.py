@@ -125,6 +125,21 @@ def rollout(net: FourDeformNet, x0: Tensor, code: Tensor, cfg: TrainConfig,
     return flow
 
 
+def flow_back(net: FourDeformNet, y1: Tensor, code: Tensor, cfg: TrainConfig) -> Tensor:
+    """Integrate the same field backward, s = 1 → 0 (values only, for the matching term)."""
+    n = cfg.flow_steps
+    h = -1.0 / n
+    y = y1
+    for j in range(n):
+        s = 1.0 + j * h
+        v = net.v(y, torch.tensor(s), code)
+        if cfg.flow_integrator == "euler":
+            y = y + h * v
+        else:
+            y = y + h * net.v(y + 0.5 * h * v, torch.tensor(s + 0.5 * h), code)
+    return y
+
+
 def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: float,
                 train_velocity: bool) -> dict[str, Tensor]:
     """All loss terms of one step, unweighted. ``coupling`` > 0 adds the φ–V terms."""
@@ -149,8 +164,12 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
         # Volume and distortion act where the shape moves (the flow's points): empty space
         # between limbs need not move rigidly. Smoothness above also covers the box.
         jac = torch.cat(flow.jac[:n_levels])
-        out["matching"] = L.matching_loss(flow.levels[-1][:n_match], batch.match_target,
-                                          batch.match_weight)
+        forward = L.matching_loss(flow.levels[-1][:n_match], batch.match_target,
+                                  batch.match_weight)
+        if cfg.symmetric_matching:  # targets carried back must land on their sources too
+            back = flow_back(net, batch.match_target, code[:n_match], cfg)
+            forward = 0.5 * (forward + L.matching_loss(back, batch.match.x, batch.match_weight))
+        out["matching"] = forward
         out["smoothness"] = L.smoothness_loss(lap_jet.value, lap_jet.second.sum(-1),
                                               cfg.smoothness_alpha)
         out["volume"] = L.volume_loss(jac)

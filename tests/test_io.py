@@ -43,7 +43,8 @@ def test_point_cloud_formats(tmp_path):
 
 @pytest.mark.parametrize("data,name,message", [
     (b"", "a.ply", "empty"),
-    (b"ply\nformat ascii 1.0\nelement vertex 10\n", "a.ply", "cannot parse"),
+    (b"ply\nformat ascii 1.0\nelement vertex 10\n", "a.ply", "end_header"),
+    (b"ply\nformat binary_middle_endian 1.0\nend_header\n", "a.ply", "unknown PLY format"),
     (b"\x00\xff" * 300, "a.glb", "cannot parse"),
     (b"hello", "a.xyz", "cannot parse"),
     (b"0 0 0\n1 1 1\n", "a.xyz", "at least 4"),

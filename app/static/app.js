@@ -289,6 +289,7 @@ const viewer = (() => {
         frames.set(url, obj);
       }
       if (current) scene.remove(current);
+      obj.rotation.x = $("#up").value === "z" ? -Math.PI / 2 : 0;
       current = obj;
       scene.add(obj);
       if (!framed) frame(obj);
@@ -324,6 +325,12 @@ const viewer = (() => {
   slider.addEventListener("input", () => load(Number(slider.value)));
   $("#kind").addEventListener("change", () => { frames.clear(); load(Number(slider.value)); });
   $("#play").addEventListener("click", () => setPlaying(!playing));
+  $("#up").value = localStorage.getItem("fourdeform-up") || "y";
+  $("#up").addEventListener("change", () => {
+    localStorage.setItem("fourdeform-up", $("#up").value);
+    framed = false;
+    load(Number(slider.value));
+  });
 
   return { open, stop: () => { setPlaying(false); seq = null; } };
 })();

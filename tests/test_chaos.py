@@ -1,0 +1,104 @@
+"""Chaos: kill the worker again and again while jobs train; no job may be lost.
+
+Slow (minutes): run with ``pytest -m slow tests/test_chaos.py -s`` to see the figures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, postgres_available,
+                             redis_available, sphere_files, upload, wait_status)
+
+pytestmark = pytest.mark.slow
+MANIFEST = json.dumps({"correspondences": "same_order",
+                       "options": {"preset": "draft", "budget_s": 10}})
+
+
+def _pool_children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(x) for x in path.read_text().split()] if path.exists() else []
+
+
+def _service(tmp_path: Path, backend: str, **settings) -> Service:
+    if backend == "redis":
+        if not (postgres_available() and redis_available()):
+            pytest.skip("PostgreSQL and Redis on 127.0.0.1 are needed")
+        from test_service import _reset_postgres, _reset_redis
+        _reset_postgres()
+        _reset_redis()
+        return Service(tmp_path, POSTGRES_URL, REDIS_URL, **settings)
+    return Service(tmp_path, **settings)
+
+
+@pytest.mark.parametrize("backend", ["embedded", "redis"])
+def test_repeated_kills_lose_no_job(tmp_path, backend):
+    svc = _service(tmp_path, backend, max_attempts=20)
+    svc.migrate()
+    svc.start_api()
+    svc.start_worker()
+    kills = {"pool child": 0, "whole worker": 0}
+    try:
+        with svc.client() as c:
+            ids = [upload(c, sphere_files(0.1 * (i + 1)), MANIFEST).json()["id"]
+                   for i in range(3)]
+            deadline = time.time() + 600
+            last_kill = time.time()
+            while sum(kills.values()) < 6 and time.time() < deadline:
+                states = [c.get(f"/sequences/{i}").json() for i in ids]
+                training = [s for s in states if s["status"] == "training"
+                            and s["progress"].get("elapsed_s", 0) > 3]
+                if training and time.time() - last_kill > 4:
+                    if sum(kills.values()) % 2 == 0 and _pool_children(svc.worker.pid):
+                        for child in _pool_children(svc.worker.pid):
+                            os.kill(child, signal.SIGKILL)
+                        kills["pool child"] += 1
+                    else:
+                        svc.kill_worker()
+                        svc.start_worker()
+                        kills["whole worker"] += 1
+                    last_kill = time.time()
+                if all(s["status"] == "ready" for s in states):
+                    break
+                time.sleep(0.5)
+            finals = [wait_status(c, i, {"ready", "failed", "cancelled"}, timeout=600)
+                      for i in ids]
+    finally:
+        svc.stop()
+    finished = sum(f["status"] == "ready" for f in finals)
+    attempts = [f["attempts"] for f in finals]
+    print(f"\n[{backend}] kills: {kills}; jobs finished {finished}/{len(ids)}; "
+          f"attempts {attempts}")
+    assert sum(kills.values()) >= 5
+    assert finished == len(ids), finals
+
+
+def test_poison_job_stops_after_max_attempts(tmp_path):
+    svc = _service(tmp_path, "embedded", max_attempts=2)
+    svc.migrate()
+    svc.start_api()
+    svc.start_worker()
+    try:
+        with svc.client() as c:
+            sid = upload(c, sphere_files(), json.dumps(
+                {"correspondences": "same_order", "options": {"budget_s": 120}})).json()["id"]
+            deadline = time.time() + 300
+            while time.time() < deadline:
+                body = c.get(f"/sequences/{sid}").json()
+                if body["status"] == "failed":
+                    break
+                if body["status"] == "training":
+                    svc.kill_worker()  # every attempt dies: a poison job
+                    svc.start_worker()
+                    time.sleep(2)
+                time.sleep(0.5)
+    finally:
+        svc.stop()
+    assert body["status"] == "failed" and body["attempts"] == 2
+    assert "gave up after 2 attempts" in body["error"]
