@@ -64,7 +64,9 @@ def main() -> None:
             page.goto(url + "/")
             page.evaluate("localStorage.setItem('fourdeform-up', 'z')")  # the data is Z-up
             page.goto(f"{url}/#/seq/{sid}")
+            page.reload()
             page.wait_for_selector("#viewer[data-loaded='true']", timeout=120_000)
+            page.select_option("#kind", "advected")
             page.eval_on_selector("#t-slider", "(s) => { s.value = 0.25; s.dispatchEvent("
                                                "new Event('input')); }")
             page.wait_for_timeout(4000)

@@ -33,15 +33,18 @@ def _kill_mid_training(svc: Service) -> dict:
     return final
 
 
-def test_sigkilled_worker_job_resumes_and_finishes_embedded(tmp_path):
-    svc = Service(tmp_path)
+def _run_kill_scenario(svc: Service) -> dict:
     svc.migrate()
     svc.start_api()
     svc.start_worker()
     try:
-        final = _kill_mid_training(svc)
+        return _kill_mid_training(svc)
     finally:
         svc.stop()
+
+
+def test_sigkilled_worker_job_resumes_and_finishes_embedded(tmp_path):
+    final = _run_kill_scenario(Service(tmp_path))
     assert final["status"] == "ready", final
     assert final["attempts"] == 2
     assert final["percent_at_kill"] > 20
@@ -56,14 +59,7 @@ def test_sigkilled_worker_job_resumes_and_finishes_on_redis(tmp_path):
     from test_service import _reset_postgres, _reset_redis
     _reset_postgres()
     _reset_redis()
-    svc = Service(tmp_path, POSTGRES_URL, REDIS_URL)
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()
-    try:
-        final = _kill_mid_training(svc)
-    finally:
-        svc.stop()
+    final = _run_kill_scenario(Service(tmp_path, POSTGRES_URL, REDIS_URL))
     assert final["status"] == "ready" and final["attempts"] == 2
 
 

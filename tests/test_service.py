@@ -210,3 +210,15 @@ def test_readiness_sees_database_broker_and_worker(service):
             if body["status"] == "ok" or __import__("time").time() > deadline:
                 break
         assert body["checks"] == {"database": "ok", "worker": "ok", "broker": "ok"}
+
+
+def test_list_polling_with_etag_and_keyframe_preview(service, trained):
+    sid, _ = trained
+    with service.client() as c:
+        r = c.get("/sequences")
+        assert c.get("/sequences", headers={"If-None-Match": r.headers["etag"]}).status_code == 304
+        kf = c.get(f"/sequences/{sid}/keyframes/0")
+        assert kf.status_code == 200 and kf.headers["content-type"] == "model/gltf-binary"
+        loaded = trimesh.load(trimesh.util.wrap_as_stream(kf.content), file_type="glb")
+        assert sum(len(g.faces) for g in loaded.geometry.values()) == 320
+        assert c.get(f"/sequences/{sid}/keyframes/7").status_code == 404

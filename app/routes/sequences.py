@@ -2,22 +2,24 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, Form, Header, Query, Request, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 from sqlalchemy import func, select
 
-from core.io import read_keyframe
+from core.io import MEDIA_TYPES, read_keyframe, write_frame
 from core.keyframes import InvalidInput, MAX_KEYFRAMES
 
 from ..db import STATUSES, BlobRow, SequenceRow
 from ..deps import SettingsDep, StoreDep
 from ..problems import ProblemError, problem_responses
 from ..schemas import SequenceList, SequenceOut
-from ..sequences import Manifest, blobs_for, build_sequence, keyframe_summary, request_hash
+from ..sequences import (Manifest, blobs_for, build_sequence, keyframe_summary, request_hash,
+                         unpack_keyframe)
 from ..queue import enqueue_training
 
 router = APIRouter(prefix="/sequences", tags=["sequences"])
@@ -111,13 +113,15 @@ def _safe_name(filename: str | None, index: int) -> str:
     return name
 
 
-@router.get("", response_model=SequenceList, responses=problem_responses(401, 422))
+@router.get("", response_model=SequenceList,
+            responses={304: {"description": "Not modified"}, **problem_responses(401, 422)})
 def list_sequences(
     store: StoreDep, settings: SettingsDep,
     status: Annotated[str | None, Query(pattern="^(" + "|".join(STATUSES) + ")$")] = None,
     limit: Annotated[int, Query(ge=1, le=200)] = 50,
     offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
-) -> SequenceList:
+    if_none_match: Annotated[str | None, Header()] = None,
+):
     with store.sessions() as s:
         q = select(SequenceRow)
         count = select(func.count()).select_from(SequenceRow)
@@ -127,8 +131,29 @@ def list_sequences(
         rows = s.scalars(q.order_by(SequenceRow.created_at.desc()).limit(limit)
                          .offset(offset)).all()
         total = s.scalar(count)
-    return SequenceList(items=[SequenceOut.of(r, settings.extrapolation_window) for r in rows],
-                        total=total, limit=limit, offset=offset)
+    body = SequenceList(items=[SequenceOut.of(r, settings.extrapolation_window) for r in rows],
+                        total=total, limit=limit, offset=offset).model_dump_json()
+    etag = 'W/"' + hashlib.sha256(body.encode()).hexdigest()[:32] + '"'  # a poll of an idle
+    if if_none_match and etag in [t.strip() for t in if_none_match.split(",")]:  # list: 304
+        return Response(status_code=304, headers={"ETag": etag})
+    return Response(body, media_type="application/json",
+                    headers={"ETag": etag, "Cache-Control": "no-cache"})
+
+
+@router.get("/{sequence_id}/keyframes/{index}", responses={
+    200: {"description": "the stored keyframe", "content": {"model/gltf-binary": {},
+                                                            "application/x-ply": {}}},
+    **problem_responses(401, 404)}, response_class=Response)
+def get_keyframe(sequence_id: str, index: int, store: StoreDep,
+                 format: Literal["glb", "ply"] = "glb") -> Response:
+    """A keyframe as uploaded (after validation), for previews before training is done."""
+    _row_or_404(store, sequence_id)
+    blob = store.get_blob(sequence_id, f"keyframe_{index}")
+    if blob is None:
+        raise ProblemError(404, f"sequence {sequence_id} has no keyframe {index}")
+    kf = unpack_keyframe(blob)
+    return Response(write_frame(kf.vertices, kf.faces, format), media_type=MEDIA_TYPES[format],
+                    headers={"Cache-Control": "private, max-age=86400"})
 
 
 @router.get("/{sequence_id}", response_model=SequenceOut,

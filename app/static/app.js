@@ -203,6 +203,7 @@ function renderJob(s) {
     return tr;
   }));
   if (s.status === "ready" && first) viewer.open(s);
+  else if (first && s.status !== "ready") viewer.preview(s);
 }
 
 function drawCurve(curve) {
@@ -271,11 +272,7 @@ const viewer = (() => {
       : new THREE.MeshStandardMaterial({ color: kind === "mesh" ? 0x8fa8ff : 0xf0b27a, roughness: 0.55, metalness: 0.05, side: THREE.DoubleSide });
   }
 
-  async function load(t) {
-    if (!seq) return;
-    const kind = $("#kind").value;
-    const url = `/sequences/${seq.id}/frame?t=${t.toFixed(3)}&kind=${kind}&format=glb&resolution=96`;
-    $("#t-label").textContent = `t = ${t.toFixed(3)}${t < seq.times[0] || t > seq.times.at(-1) ? " (extrapolated)" : ""}`;
+  async function show(url, kind, label) {
     loading = true;
     try {
       let obj = frames.get(url);
@@ -294,17 +291,34 @@ const viewer = (() => {
       scene.add(obj);
       if (!framed) frame(obj);
       $("#viewer-note").hidden = true;
+      $("#t-label").textContent = label;
       $("#viewer").dataset.loaded = "true";
     } catch (e) { $("#job-error").textContent = `frame: ${e.message}`; }
     finally { loading = false; }
   }
 
+  function preview(s) {  // before training is done: the first keyframe as uploaded
+    init();
+    frames.clear(); framed = false;
+    show(`/sequences/${s.id}/keyframes/0`, "advected", "keyframe 0 (training not done yet)");
+  }
+
+  async function load(t) {
+    if (!seq) return;
+    const kind = $("#kind").value;
+    const url = `/sequences/${seq.id}/frame?t=${t.toFixed(3)}&kind=${kind}&format=glb&resolution=96`;
+    const extra = t < seq.times[0] || t > seq.times.at(-1) ? " (extrapolated)" : "";
+    await show(url, kind, `t = ${t.toFixed(3)}${extra}`);
+  }
+
   function frame(obj) {
-    const box = new THREE.Box3().setFromObject(obj);
-    const c = box.getCenter(new THREE.Vector3()), size = box.getSize(new THREE.Vector3()).length();
-    camera.position.copy(c).add(new THREE.Vector3(0.6, 0.4, 1.2).multiplyScalar(size));
-    camera.near = size / 100; camera.far = size * 20; camera.updateProjectionMatrix();
-    controls.target.copy(c);
+    obj.updateMatrixWorld(true);
+    const sphere = new THREE.Box3().setFromObject(obj).getBoundingSphere(new THREE.Sphere());
+    const fov = THREE.MathUtils.degToRad(camera.fov);
+    const dist = (sphere.radius / Math.sin(fov / 2)) * 1.05;
+    camera.position.copy(sphere.center).add(new THREE.Vector3(0.45, 0.25, 1).normalize().multiplyScalar(dist));
+    camera.near = dist / 100; camera.far = dist * 10; camera.updateProjectionMatrix();
+    controls.target.copy(sphere.center);
     framed = true;
   }
 
@@ -313,6 +327,7 @@ const viewer = (() => {
   function open(s) {
     init();
     seq = s; framed = false; frames.clear();
+    $("#viewer").dataset.loaded = "false";
     const [lo, hi] = s.extrapolation;
     slider.min = lo; slider.max = hi; slider.step = (hi - lo) / 500; slider.value = s.times[0];
     slider.disabled = false; $("#play").disabled = false;
@@ -332,7 +347,7 @@ const viewer = (() => {
     load(Number(slider.value));
   });
 
-  return { open, stop: () => { setPlaying(false); seq = null; } };
+  return { open, preview, stop: () => { setPlaying(false); seq = null; } };
 })();
 
 $("#key-button").addEventListener("click", () => {
