@@ -200,7 +200,7 @@ class Trainer:
         return buf.getvalue()
 
     def restore(self, blob: bytes) -> None:
-        state = torch.load(io.BytesIO(blob), weights_only=False)
+        state = torch.load(io.BytesIO(blob), weights_only=True)
         if state.get("version") != CHECKPOINT_VERSION:
             raise ValueError("checkpoint was written by an incompatible version")
         self.net.load_state_dict(state["net"])

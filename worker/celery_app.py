@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import socket
 import threading
-import time
 
 from celery import Celery
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
@@ -92,4 +91,3 @@ def _start_reaper(**_kwargs) -> None:
 @worker_shutdown.connect
 def _stop_reaper(**_kwargs) -> None:
     _stop.set()
-    time.sleep(0)
