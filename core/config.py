@@ -30,7 +30,8 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Weights of the total loss. ``*_flow`` terms couple φ and V and are ramped in."""
+    """Weights of the total loss. The coupling terms (surface_flow, level_set, stretching)
+    tie φ to V and are ramped in during the joint phase (``objective.COUPLED_TERMS``)."""
 
     matching: float = 200.0          # ‖Φ(x_k) − y_{k+1}‖² on corresponded points
     smoothness: float = 0.5          # ‖(−αΔ + I)V‖²

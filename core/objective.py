@@ -164,12 +164,12 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
         # Volume and distortion act where the shape moves (the flow's points): empty space
         # between limbs need not move rigidly. Smoothness above also covers the box.
         jac = torch.cat(flow.jac[:n_levels])
-        forward = L.matching_loss(flow.levels[-1][:n_match], batch.match_target,
-                                  batch.match_weight)
+        matching = L.matching_loss(flow.levels[-1][:n_match], batch.match_target,
+                                   batch.match_weight)
         if cfg.symmetric_matching:  # targets carried back must land on their sources too
             back = flow_back(net, batch.match_target, code[:n_match], cfg)
-            forward = 0.5 * (forward + L.matching_loss(back, batch.match.x, batch.match_weight))
-        out["matching"] = forward
+            matching = 0.5 * (matching + L.matching_loss(back, batch.match.x, batch.match_weight))
+        out["matching"] = matching
         out["smoothness"] = L.smoothness_loss(lap_jet.value, lap_jet.second.sum(-1),
                                               cfg.smoothness_alpha)
         out["volume"] = L.volume_loss(jac)
