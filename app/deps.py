@@ -7,6 +7,7 @@ from typing import Annotated
 
 from fastapi import Depends, Header, Request
 
+from .db import SequenceRow
 from .jobs import JobStore
 from .problems import ProblemError
 from .settings import Settings
@@ -30,3 +31,16 @@ def require_api_key(request: Request,
 
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 StoreDep = Annotated[JobStore, Depends(get_store)]
+
+
+def row_or_404(store: JobStore, sequence_id: str) -> SequenceRow:
+    with store.sessions() as s:
+        row = s.get(SequenceRow, sequence_id)
+    if row is None:
+        raise ProblemError(404, f"no sequence {sequence_id}")
+    return row
+
+
+def etag_matches(if_none_match: str | None, etag: str) -> bool:
+    """Whether an If-None-Match header names ``etag`` (a comma-separated list)."""
+    return bool(if_none_match) and etag in [t.strip() for t in if_none_match.split(",")]

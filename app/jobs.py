@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from datetime import timedelta
 
 from sqlalchemy import delete, select, update
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import sessionmaker
 
 from .db import BlobRow, SequenceRow, WorkerRow, utcnow
 
@@ -162,6 +162,3 @@ class JobStore:
             cutoff = utcnow() - timedelta(seconds=within_s)
             return len(s.scalars(select(WorkerRow.name).where(WorkerRow.seen_at >= cutoff)).all())
 
-
-def get(session: Session, sequence_id: str) -> SequenceRow | None:
-    return session.get(SequenceRow, sequence_id)

@@ -86,6 +86,15 @@ def build_sequence(keyframes: list[Keyframe], manifest: Manifest) -> Sequence:
     return seq
 
 
+def upload_name(filename: str | None, what: str) -> str:
+    """An upload's base name only (no directories, no traversal), for its format and display."""
+    name = (filename or "").replace("\\", "/").rsplit("/", 1)[-1].strip()
+    name = "".join(c for c in name if c.isprintable())[:200]
+    if not name or name in (".", ".."):
+        raise InvalidInput(f"{what} needs a file name with an extension (e.g. .ply)")
+    return name
+
+
 def train_config(options: dict) -> TrainConfig:
     opts = TrainingOptions(**options)
     overrides: dict = {"seed": opts.seed}

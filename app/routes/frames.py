@@ -15,8 +15,9 @@ from core.frames import deform, frame_at
 from core.io import MEDIA_TYPES, read_keyframe, write_frame
 
 from ..db import SequenceRow
-from ..deps import SettingsDep, StoreDep
+from ..deps import SettingsDep, StoreDep, etag_matches, row_or_404
 from ..problems import ProblemError, problem_responses
+from ..sequences import upload_name
 
 router = APIRouter(prefix="/sequences", tags=["frames"])
 
@@ -28,10 +29,7 @@ FRAME_RESPONSES = {
 
 
 def _ready_model(request: Request, store, sequence_id: str):
-    with store.sessions() as s:
-        row = s.get(SequenceRow, sequence_id)
-    if row is None:
-        raise ProblemError(404, f"no sequence {sequence_id}")
+    row = row_or_404(store, sequence_id)
     if row.status != "ready":
         raise ProblemError(409, f"sequence {sequence_id} is {row.status}; frames are available "
                                 "once it is ready")
@@ -82,7 +80,7 @@ async def get_frame(
     etag = 'W/"' + hashlib.sha256(repr(key).encode()).hexdigest()[:32] + '"'
     headers = {"ETag": etag, "X-Extrapolated": "true" if extrapolated else "false",
                "Cache-Control": "private, max-age=3600"}
-    if if_none_match and etag in [x.strip() for x in if_none_match.split(",")]:
+    if etag_matches(if_none_match, etag):
         return Response(status_code=304, headers=headers)
 
     def render() -> bytes:
@@ -125,8 +123,7 @@ async def deform_upload(
     data = await file.read(settings.max_keyframe_bytes + 1)
     if len(data) > settings.max_keyframe_bytes:
         raise ProblemError(413, f"upload is larger than {settings.max_keyframe_bytes} bytes")
-    name = (file.filename or "").replace("\\", "/").rsplit("/", 1)[-1]
-    kf = await run_in_threadpool(read_keyframe, data, name)
+    kf = await run_in_threadpool(read_keyframe, data, upload_name(file.filename, "the upload"))
     if len(kf.vertices) > settings.max_deform_points:
         raise ProblemError(422, f"{len(kf.vertices)} points exceed the deform limit of "
                                 f"{settings.max_deform_points}")

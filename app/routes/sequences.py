@@ -15,11 +15,11 @@ from core.io import MEDIA_TYPES, read_keyframe, write_frame
 from core.keyframes import InvalidInput, MAX_KEYFRAMES
 
 from ..db import STATUSES, BlobRow, SequenceRow
-from ..deps import SettingsDep, StoreDep
+from ..deps import SettingsDep, StoreDep, etag_matches, row_or_404
 from ..problems import ProblemError, problem_responses
 from ..schemas import SequenceList, SequenceOut
 from ..sequences import (Manifest, blobs_for, build_sequence, keyframe_summary, request_hash,
-                         unpack_keyframe)
+                         unpack_keyframe, upload_name)
 from ..queue import enqueue_training
 
 router = APIRouter(prefix="/sequences", tags=["sequences"])
@@ -27,14 +27,6 @@ router = APIRouter(prefix="/sequences", tags=["sequences"])
 
 def _etag(row: SequenceRow) -> str:
     return f'W/"{row.id}-{row.version}"'
-
-
-def _row_or_404(store, sequence_id: str) -> SequenceRow:
-    with store.sessions() as s:
-        row = s.get(SequenceRow, sequence_id)
-    if row is None:
-        raise ProblemError(404, f"no sequence {sequence_id}")
-    return row
 
 
 def _parse_manifest(text: str | None) -> Manifest:
@@ -71,7 +63,7 @@ async def create_sequence(
             raise ProblemError(413, f"keyframe {i} is larger than {settings.max_keyframe_bytes} "
                                     "bytes")
         raw.append(data)
-        names.append(_safe_name(f.filename, i))
+        names.append(upload_name(f.filename, f"keyframe {i}"))
     man = _parse_manifest(manifest)
     digest = request_hash(raw + [(manifest or "").encode()] + [n.encode() for n in names])
 
@@ -104,15 +96,6 @@ async def create_sequence(
     return SequenceOut.of(row, settings.extrapolation_window)
 
 
-def _safe_name(filename: str | None, index: int) -> str:
-    """The file's base name only (no directories, no traversal), for formats and display."""
-    name = (filename or "").replace("\\", "/").rsplit("/", 1)[-1].strip()
-    name = "".join(c for c in name if c.isprintable())[:200]
-    if not name or name in (".", ".."):
-        raise InvalidInput(f"keyframe {index} needs a file name with an extension (e.g. .ply)")
-    return name
-
-
 @router.get("", response_model=SequenceList,
             responses={304: {"description": "Not modified"}, **problem_responses(401, 422)})
 def list_sequences(
@@ -133,8 +116,8 @@ def list_sequences(
         total = s.scalar(count)
     body = SequenceList(items=[SequenceOut.of(r, settings.extrapolation_window) for r in rows],
                         total=total, limit=limit, offset=offset).model_dump_json()
-    etag = 'W/"' + hashlib.sha256(body.encode()).hexdigest()[:32] + '"'  # a poll of an idle
-    if if_none_match and etag in [t.strip() for t in if_none_match.split(",")]:  # list: 304
+    etag = 'W/"' + hashlib.sha256(body.encode()).hexdigest()[:32] + '"'
+    if etag_matches(if_none_match, etag):  # an idle list costs a 304 per poll
         return Response(status_code=304, headers={"ETag": etag})
     return Response(body, media_type="application/json",
                     headers={"ETag": etag, "Cache-Control": "no-cache"})
@@ -147,7 +130,7 @@ def list_sequences(
 def get_keyframe(sequence_id: str, index: int, store: StoreDep,
                  format: Literal["glb", "ply"] = "glb") -> Response:
     """A keyframe as uploaded (after validation), for previews before training is done."""
-    _row_or_404(store, sequence_id)
+    row_or_404(store, sequence_id)
     blob = store.get_blob(sequence_id, f"keyframe_{index}")
     if blob is None:
         raise ProblemError(404, f"sequence {sequence_id} has no keyframe {index}")
@@ -160,9 +143,9 @@ def get_keyframe(sequence_id: str, index: int, store: StoreDep,
             responses={304: {"description": "Not modified"}, **problem_responses(401, 404)})
 def get_sequence(sequence_id: str, store: StoreDep, settings: SettingsDep,
                  if_none_match: Annotated[str | None, Header()] = None):
-    row = _row_or_404(store, sequence_id)
+    row = row_or_404(store, sequence_id)
     etag = _etag(row)
-    if if_none_match and etag in [t.strip() for t in if_none_match.split(",")]:
+    if etag_matches(if_none_match, etag):
         return Response(status_code=304, headers={"ETag": etag})
     body = SequenceOut.of(row, settings.extrapolation_window)
     return Response(body.model_dump_json(), media_type="application/json",
@@ -174,7 +157,7 @@ def get_sequence(sequence_id: str, store: StoreDep, settings: SettingsDep,
 def cancel_sequence(sequence_id: str, store: StoreDep, settings: SettingsDep) -> SequenceOut:
     if store.request_cancel(sequence_id) is None:
         raise ProblemError(404, f"no sequence {sequence_id}")
-    return SequenceOut.of(_row_or_404(store, sequence_id), settings.extrapolation_window)
+    return SequenceOut.of(row_or_404(store, sequence_id), settings.extrapolation_window)
 
 
 @router.delete("/{sequence_id}", status_code=204, responses=problem_responses(401, 404))
@@ -191,7 +174,7 @@ def delete_sequence(sequence_id: str, request: Request, store: StoreDep) -> Resp
     200: {"content": {"application/octet-stream": {}}, "description": "the model artifact"},
     **problem_responses(401, 404, 409)})
 def export_model(sequence_id: str, store: StoreDep) -> Response:
-    row = _row_or_404(store, sequence_id)
+    row = row_or_404(store, sequence_id)
     blob = store.get_blob(sequence_id, "model") if row.status == "ready" else None
     if blob is None:
         raise ProblemError(409, f"sequence {sequence_id} is {row.status}, not ready")
