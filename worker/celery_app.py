@@ -25,10 +25,12 @@ settings = get_settings()
 def _transport_options() -> dict:
     if settings.resolved_broker_url().startswith("filesystem"):
         folder = settings.broker_folder
-        for sub in ("in", "processed"):
+        for sub in ("in", "processed", "control"):
             (folder / sub).mkdir(parents=True, exist_ok=True)
         return {"data_folder_in": str(folder / "in"), "data_folder_out": str(folder / "in"),
-                "processed_folder": str(folder / "processed"), "store_processed": False}
+                "processed_folder": str(folder / "processed"), "store_processed": False,
+                # Without this kombu keeps its exchange table in ./control of the cwd.
+                "control_folder": str(folder / "control")}
     # Redis: redeliver an unacknowledged job only after the longest training could run.
     return {"visibility_timeout": int(settings.train_time_limit_s * 1.5),
             "unacked_restore_interval": 10}
