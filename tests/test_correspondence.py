@@ -1,10 +1,13 @@
-"""The rigid + mutual-nearest-neighbour estimator used when a pair comes without matches."""
+"""Correspondence estimation: rigid alignment and the spectral matcher, on synthetic shapes."""
 
 import numpy as np
 import pytest
 import trimesh
 
-from core.correspondence import estimate_correspondence
+from core.correspondence import estimate_correspondence, rigid_correspondence, spectral_match
+from core.correspondence.functional_map import map_to_functional, nearest_orthogonal
+from core.correspondence.rigid import rigid_alignment
+from core.correspondence.surface import build_surface
 from core.keyframes import InvalidInput, Keyframe
 
 
@@ -12,38 +15,120 @@ def _rot(axis, deg):
     return trimesh.transformations.rotation_matrix(np.radians(deg), axis)[:3, :3]
 
 
+def _creature() -> trimesh.Trimesh:
+    """A left/right symmetric blob: a body with arms, legs, a head and a nose in front.
+
+    x is left/right, y back/front, z up; only x → −x maps it onto itself, so intrinsic
+    descriptors confuse the arms, and nothing else.
+    """
+    m = trimesh.creation.icosphere(subdivisions=4)
+    v = m.vertices * [0.45, 0.3, 1.0]
+    d = m.vertices
+    for centre, height, width in (((1, 0, 0.4), 0.7, 0.15), ((-1, 0, 0.4), 0.7, 0.15),  # arms
+                                  ((0.5, 0, -1), 0.5, 0.2), ((-0.5, 0, -1), 0.5, 0.2),  # legs
+                                  ((0, -1, 0.6), 0.3, 0.15), ((0, 0, 1), 0.4, 0.25)):  # nose, head
+        c = np.asarray(centre, float) / np.linalg.norm(centre)
+        w = np.exp(-np.sum((d - c) ** 2, axis=1) / (2 * width**2))
+        v = v + height * w[:, None] * d
+    return trimesh.Trimesh(v, m.faces, process=False)
+
+
+def _bend(v: np.ndarray, degrees: float) -> np.ndarray:
+    """Bend forward about the x axis, more the higher up: close to an isometry."""
+    ang = np.radians(degrees) * np.clip(v[:, 2], 0, None)
+    out = v.copy()
+    out[:, 1] = v[:, 1] * np.cos(ang) - v[:, 2] * np.sin(ang)
+    out[:, 2] = v[:, 1] * np.sin(ang) + v[:, 2] * np.cos(ang)
+    return out
+
+
+def _correct(src: np.ndarray, c, diameter: float) -> np.ndarray:
+    """Match i → j is right when j sits where i's own copy sits (same vertex order)."""
+    return np.linalg.norm(src[c.target] - src[c.source], axis=1) < 0.05 * diameter
+
+
 def test_small_rigid_motion_is_matched_correctly():
     m = trimesh.creation.capsule(height=1.0, radius=0.2, count=[24, 24])
     src = Keyframe(m.vertices, m.faces)
     tgt = Keyframe(m.vertices @ _rot([0, 1, 0], 10).T + [0.05, 0.02, 0.0], m.faces)
-    c = estimate_correspondence(src, tgt)
+    c = rigid_correspondence(src, tgt)
     assert len(c) > 0.3 * len(m.vertices)
     err = np.linalg.norm(tgt.vertices[c.target] - tgt.vertices[c.source], axis=1)
     assert np.median(err) < 0.03
     assert c.confidence.min() > 0 and c.confidence.max() <= 1
 
 
-def test_a_mirrored_shape_is_never_matched_through_a_reflection():
-    rng = np.random.default_rng(1)
-    # An asymmetric blob: a box with a bump on its +x side.
-    box = trimesh.creation.box(extents=(1.0, 0.5, 0.3)).subdivide().subdivide()
-    bump = trimesh.creation.icosphere(radius=0.15).apply_translation([0.45, 0.2, 0.0])
-    shape = trimesh.util.concatenate([box, bump])
-    src = Keyframe(shape.vertices, shape.faces)
-    tgt = Keyframe(shape.vertices @ _rot([0, 0, 1], 170).T + rng.normal(0, 1e-3, (len(shape.vertices), 3)),
-                   shape.faces)
+def test_rigid_alignment_never_uses_a_reflection():
+    v = _creature().vertices
+    mirrored = v * [-1, 1, 1]
+    r, _ = rigid_alignment(v, mirrored @ _rot([0, 0, 1], 170).T)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+
+
+def test_a_bent_posed_pair_is_matched_correctly_by_the_spectral_matcher():
+    m = _creature()
+    src = Keyframe(m.vertices, m.faces)
+    tgt = Keyframe(_bend(m.vertices, 40) @ _rot([0, 0, 1], 25).T + [0.3, 0, 0], m.faces)
+    match = spectral_match(src, tgt)
+    diameter = float(np.linalg.norm(m.extents))
+    dense = np.linalg.norm(m.vertices[match.dense] - m.vertices[match.source_rows], axis=1)
+    assert np.mean(dense < 0.05 * diameter) > 0.9
+    c = match.correspondence
+    assert len(c) > 0.2 * len(m.vertices)
+    assert np.mean(_correct(m.vertices, c, diameter)) > 0.97
+    assert c.confidence.min() > 0 and c.confidence.max() <= 1
+
+
+def test_a_turned_copy_is_not_confused_with_its_left_right_flip():
+    m = _creature()
+    src = Keyframe(m.vertices, m.faces)
+    # Turned to face the other way: its left arm is now where the right one was.
+    tgt = Keyframe(_bend(m.vertices, 20) @ _rot([0, 0, 1], 180).T, m.faces)
     c = estimate_correspondence(src, tgt)
-    # The true map is the identity on indices: the bump must land on the bump.
-    on_bump = c.source >= len(box.vertices)
-    assert on_bump.any()
-    assert np.mean(c.target[on_bump] >= len(box.vertices)) > 0.9
+    arm = np.abs(m.vertices[c.source, 0]) > 0.6
+    assert arm.sum() > 20
+    same_side = np.sign(m.vertices[c.target[arm], 0]) == np.sign(m.vertices[c.source[arm], 0])
+    assert np.mean(same_side) > 0.95
 
 
-def test_bad_inputs_are_refused():
-    ok = Keyframe(np.random.default_rng(0).normal(size=(50, 3)))
-    with pytest.raises(InvalidInput):
-        estimate_correspondence(Keyframe(np.zeros((1, 3))), ok)
-    nan = np.random.default_rng(0).normal(size=(50, 3))
-    nan[3] = np.nan
-    with pytest.raises(InvalidInput):
-        estimate_correspondence(ok, Keyframe(nan))
+def test_an_orthogonalised_functional_map_of_the_truth_is_the_identity_on_a_copy():
+    m = _creature()
+    surf = build_surface(Keyframe(m.vertices, m.faces), 30, "shape")
+    c = nearest_orthogonal(map_to_functional(surf, surf, np.arange(len(m.vertices)), 30))
+    np.testing.assert_allclose(c, np.eye(30), atol=1e-6)
+    # Eigenvectors are mass-orthonormal, and the spectrum starts at zero.
+    gram = surf.evecs.T @ (surf.mass[:, None] * surf.evecs)
+    np.testing.assert_allclose(gram, np.eye(30), atol=1e-6)
+    assert abs(surf.evals[0]) < 1e-6 and np.all(np.diff(surf.evals) >= -1e-9)
+
+
+def test_point_clouds_get_a_connected_basis_and_outward_normals():
+    m = _creature()
+    pts, fid = trimesh.sample.sample_surface(m, 3000, seed=0)
+    surf = build_surface(Keyframe(np.asarray(pts)), 20, "cloud")
+    assert surf.evals[1] > 1e-3  # one connected piece: a single zero eigenvalue
+    agree = np.einsum("ij,ij->i", surf.normals, m.face_normals[fid]) > 0
+    assert agree.mean() > 0.9
+
+
+@pytest.mark.parametrize("bad, message", [
+    (np.zeros((1, 3)), "at least"),
+    (np.full((50, 3), np.nan), "NaN"),
+])
+def test_bad_inputs_are_refused_with_a_clear_error(bad, message):
+    ok = Keyframe(np.random.default_rng(0).normal(size=(300, 3)))
+    with pytest.raises(InvalidInput, match=message):
+        estimate_correspondence(Keyframe(bad), ok)
+    with pytest.raises(InvalidInput, match=message):
+        estimate_correspondence(ok, Keyframe(bad))
+
+
+def test_a_shape_in_many_fragments_is_refused():
+    rng = np.random.default_rng(0)
+    pieces = [trimesh.creation.icosphere(subdivisions=1, radius=0.05).apply_translation(
+        rng.uniform(-1, 1, 3) * 3) for _ in range(40)]
+    frag = trimesh.util.concatenate(pieces)
+    whole = _creature()
+    with pytest.raises(InvalidInput, match="disconnected"):
+        estimate_correspondence(Keyframe(frag.vertices, frag.faces),
+                                Keyframe(whole.vertices, whole.faces))

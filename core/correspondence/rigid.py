@@ -1,10 +1,10 @@
-"""Correspondence estimation by rigid alignment and mutual nearest neighbours.
+"""Rigid pre-alignment (flip-protected) and the rigid + mutual-nearest-neighbour matcher.
 
-The fallback the training pipeline uses when a pair comes without matches. It is reliable for
-what consecutive keyframes of one capture usually are (the same subject, already in one frame,
-moderate motion), and it says how sure it is: only mutual nearest neighbours are kept, each
-with a confidence that falls with distance. Large articulations and non-isometric pairs need
-the spectral matcher (issue "Correspondence block"), which is not in this module.
+``rigid_alignment`` is trimmed ICP from the identity and the four proper PCA alignments:
+only rotations with determinant +1 are ever tried, so a mirror image is never produced.
+The spectral matcher uses it to tell left from right; ``rigid_correspondence`` is the
+fallback for inputs too small for a spectral basis. Its matches are mutual nearest
+neighbours, each with a confidence that falls with distance.
 """
 
 from __future__ import annotations
@@ -17,17 +17,12 @@ from ..keyframes import InvalidInput, Keyframe, PairCorrespondence
 MAX_POINTS = 4000
 
 
-def estimate_correspondence(source: Keyframe, target: Keyframe, seed: int = 0,
-                            icp_iterations: int = 30) -> PairCorrespondence:
-    """Sparse matches (source index, target index, confidence) between two keyframes."""
-    for name, kf in (("source", source), ("target", target)):
-        v = np.asarray(kf.vertices, np.float64)
-        if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.isfinite(v).all():
-            raise InvalidInput(f"{name}: needs at least 4 finite 3-D points to match")
+def rigid_alignment(a: np.ndarray, b: np.ndarray, seed: int = 0,
+                    icp_iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """Proper rotation r and translation t with a @ r.T + t ≈ b (trimmed ICP, flip-protected)."""
     rng = np.random.default_rng(seed)
-    si = _subsample(len(source.vertices), rng)
-    ti = _subsample(len(target.vertices), rng)
-    a, b = source.vertices[si], target.vertices[ti]
+    a = a[_subsample(len(a), rng)]
+    b = b[_subsample(len(b), rng)]
     tree_b = cKDTree(b)
     best = None
     # Residuals below this (RMS) are "fits perfectly": only a real gain may beat the identity.
@@ -38,9 +33,18 @@ def estimate_correspondence(source: Keyframe, target: Keyframe, seed: int = 0,
         # than the identity to win (symmetric shapes fit equally well either way round).
         if best is None or np.sqrt(err) < 0.8 * np.sqrt(best[2]) - floor:
             best = (r, t, err)
-    r, t, _ = best
+    return best[0], best[1]
+
+
+def rigid_correspondence(source: Keyframe, target: Keyframe, seed: int = 0) -> PairCorrespondence:
+    """Sparse matches (source index, target index, confidence) after rigid alignment."""
+    rng = np.random.default_rng(seed)
+    si = _subsample(len(source.vertices), rng)
+    ti = _subsample(len(target.vertices), rng)
+    a, b = source.vertices[si], target.vertices[ti]
+    r, t = rigid_alignment(a, b, seed=seed)
     moved = a @ r.T + t
-    d_ab, j = tree_b.query(moved)
+    d_ab, j = cKDTree(b).query(moved)
     _, i_back = cKDTree(moved).query(b[j])
     mutual = i_back == np.arange(len(a))
     scale = np.median(d_ab) + 1e-12

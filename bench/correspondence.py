@@ -1,0 +1,174 @@
+"""Correspondence benchmark: the estimated matches against the dense ground truth.
+
+    python -m bench.correspondence --data ../shared/data/human-5k [--cases a01,a04,b,c,d,e]
+                                   [--inputs mesh,pc,scan] [--points 400]
+
+For every pair and input kind it runs ``core.correspondence.estimate_correspondence`` and
+prints a markdown table: mean geodesic error / √area and the share of points within 5% of
+the target's diameter, both for the dense map (every source point) and for the matches the
+estimator kept, plus the number kept and the seconds taken. Geodesics are heat-method
+distances (potpourri3d) on the ground-truth target mesh; a point-cloud or scan point stands
+for the mesh vertex its ground-truth triangle weights most.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import potpourri3d as pp3d
+import trimesh
+
+from core.correspondence import estimate_correspondence
+from core.correspondence.spectral import spectral_match
+from core.keyframes import Keyframe
+
+PAIRS = {  # name: (folder, source file, target file)
+    "a01": ("a_motion", "key_00", "key_01"),
+    "a04": ("a_motion", "key_00", "key_04"),
+    "b": ("b_large_deform", "src", "tgt"),
+    "c": ("c_non_isometric", "src", "tgt"),
+    "d": ("d_partial", "src_full", "tgt_partial"),
+    "e": ("e_topology", "src", "tgt"),
+}
+
+
+@dataclass
+class Case:
+    """A source and a target keyframe, and where each of their points truly lies.
+
+    ``src_truth[i]`` is the vertex of the ground-truth target mesh that source point i
+    corresponds to; ``tgt_vertex[j]`` is the vertex of that mesh that target point j is.
+    """
+
+    source: Keyframe
+    target: Keyframe
+    src_truth: np.ndarray
+    tgt_vertex: np.ndarray
+    gt_vertices: np.ndarray
+    gt_faces: np.ndarray
+
+
+def _mesh(path: Path) -> trimesh.Trimesh:
+    return trimesh.load(path, process=False)
+
+
+def _nearest_corner(faces: np.ndarray, face_id: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    return faces[face_id, np.argmax(bary, axis=1)]
+
+
+def _sample(mesh: trimesh.Trimesh, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    pts, fid = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    bary = trimesh.triangles.points_to_barycentric(mesh.triangles[fid], pts)
+    return np.asarray(pts), _nearest_corner(np.asarray(mesh.faces), fid, bary)
+
+
+def load_case(data: Path, pair: str, kind: str, seed: int = 0) -> Case | None:
+    folder, s_name, t_name = PAIRS[pair]
+    base = data / folder
+    src, tgt = _mesh(base / f"{s_name}.ply"), _mesh(base / f"{t_name}.ply")
+    if pair == "d":  # evaluate on the full target; partial vertex k is full vertex idx[k]
+        full = _mesh(base / "tgt_full.ply")
+        idx = np.load(base / "tgt_partial_to_full.npy")
+        gv, gf = np.asarray(full.vertices), np.asarray(full.faces)
+        truth = np.full(len(src.vertices), -1)
+        truth[idx] = idx                      # source vertices outside the cut have no truth
+        tgt_vertex = idx
+    else:
+        gv, gf = np.asarray(tgt.vertices), np.asarray(tgt.faces)
+        truth = np.arange(len(src.vertices))
+        tgt_vertex = np.arange(len(tgt.vertices))
+    if kind == "mesh":
+        return Case(Keyframe(np.asarray(src.vertices), np.asarray(src.faces)),
+                    Keyframe(np.asarray(tgt.vertices), np.asarray(tgt.faces)),
+                    truth, tgt_vertex, gv, gf)
+    if kind == "pc":
+        if pair == "d":
+            return None
+        if folder == "a_motion":  # the shipped independent samples
+            pcs, vids = [], []
+            for name, mesh in ((s_name, src), (t_name, tgt)):
+                pcs.append(np.asarray(trimesh.load(base / f"{name}_pc.ply").vertices))
+                g = np.load(base / f"{name}_pc_gt.npz")
+                vids.append(_nearest_corner(np.asarray(mesh.faces), g["face_id"], g["bary"]))
+        else:
+            (ps, vs), (pt, vt) = _sample(src, 10_000, seed), _sample(tgt, 10_000, seed + 1)
+            pcs, vids = [ps, pt], [vs, vt]
+        return Case(Keyframe(pcs[0]), Keyframe(pcs[1]), truth[vids[0]], tgt_vertex[vids[1]]
+                    if pair != "d" else vids[1], gv, gf)
+    if kind == "scan":
+        scans = data / "f_scans"
+        names = {"a01": ("key_00", "key_01"), "a04": ("key_00", "key_04"), "e": ("e_src", "e_tgt")}
+        if pair not in names:
+            return None
+        kfs, vids = [], []
+        for name in names[pair]:
+            kfs.append(Keyframe(np.asarray(trimesh.load(scans / f"{name}_scan.ply").vertices)))
+            vids.append(np.load(scans / f"{name}_scan_gt.npz")["vertex_id"])
+        return Case(kfs[0], kfs[1], truth[vids[0]], tgt_vertex[vids[1]], gv, gf)
+    raise ValueError(kind)
+
+
+def geodesic_errors(case: Case, src_idx: np.ndarray, tgt_idx: np.ndarray,
+                    solver: pp3d.MeshHeatMethodDistanceSolver) -> np.ndarray:
+    """Geodesic distance on the ground-truth mesh from the true to the matched location."""
+    out = np.empty(len(src_idx))
+    for n, (i, j) in enumerate(zip(src_idx, tgt_idx)):
+        out[n] = solver.compute_distance(int(case.src_truth[i]))[case.tgt_vertex[j]]
+    return out
+
+
+def run_case(case: Case, n_points: int, seed: int) -> dict:
+    t0 = time.perf_counter()
+    corr = estimate_correspondence(case.source, case.target, seed=seed)
+    seconds = time.perf_counter() - t0
+    # The dense map is the spectral matcher's; for these sizes it is also what was kept above.
+    dense = spectral_match(case.source, case.target, seed=seed)
+    mesh = trimesh.Trimesh(case.gt_vertices, case.gt_faces, process=False)
+    solver = pp3d.MeshHeatMethodDistanceSolver(case.gt_vertices, case.gt_faces)
+    sqrt_area = float(np.sqrt(mesh.area))
+    diameter = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
+    rng = np.random.default_rng(seed)
+
+    def score(src_idx: np.ndarray, tgt_idx: np.ndarray) -> tuple[float, float]:
+        valid = case.src_truth[src_idx] >= 0
+        src_idx, tgt_idx = src_idx[valid], tgt_idx[valid]
+        pick = rng.choice(len(src_idx), min(n_points, len(src_idx)), replace=False)
+        err = geodesic_errors(case, src_idx[pick], tgt_idx[pick], solver)
+        err = np.where(np.isfinite(err), err, diameter)  # another component: a miss
+        return float(err.mean() / sqrt_area), float(np.mean(err < 0.05 * diameter))
+
+    d_err, d_ok = score(dense.source_rows, dense.dense)
+    k_err, k_ok = score(corr.source, corr.target)
+    return {"dense_err": d_err, "dense_ok": d_ok, "kept_err": k_err, "kept_ok": k_ok,
+            "kept": len(corr), "n": len(case.source.vertices), "seconds": seconds}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", type=Path, default=Path("../shared/data/human-5k"))
+    ap.add_argument("--cases", default=",".join(PAIRS))
+    ap.add_argument("--inputs", default="mesh,pc,scan")
+    ap.add_argument("--points", type=int, default=400, help="points scored per case")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    print(f"data: {args.data}\n")
+    print("| pair | input | points | dense geo err/√A | dense ≤5% | kept | kept geo err/√A "
+          "| kept ≤5% | seconds |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for kind in args.inputs.split(","):
+        for pair in args.cases.split(","):
+            case = load_case(args.data, pair, kind, args.seed)
+            if case is None:
+                continue
+            r = run_case(case, args.points, args.seed)
+            print(f"| {pair} | {kind} | {r['n']} | {r['dense_err']:.4f} | {100 * r['dense_ok']:.1f}% "
+                  f"| {r['kept']} | {r['kept_err']:.4f} | {100 * r['kept_ok']:.1f}% "
+                  f"| {r['seconds']:.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

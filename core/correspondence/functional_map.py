@@ -1,0 +1,60 @@
+"""Functional maps: from and to point maps, made orthogonal, refined with ZoomOut.
+
+Conventions: a point map sends each source point i to a target point P(i). Its functional map
+C (k_s × k_t) pulls target functions back to the source in the two eigenbases,
+Φ_s C ≈ Π Φ_t, so row i of Φ_s C is close to row P(i) of Φ_t.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .surface import Surface
+
+
+def point_map(src: Surface, tgt: Surface, c: np.ndarray,
+              src_rows: np.ndarray | None = None) -> np.ndarray:
+    """Nearest neighbour of each row of Φ_s C among the rows of Φ_t (target indices)."""
+    ks, kt = c.shape
+    emb_s = src.evecs[:, :ks] @ c if src_rows is None else src.evecs[src_rows, :ks] @ c
+    return cKDTree(tgt.evecs[:, :kt]).query(emb_s, workers=-1)[1]
+
+
+def map_to_functional(src: Surface, tgt: Surface, p: np.ndarray, k: int,
+                      src_rows: np.ndarray | None = None) -> np.ndarray:
+    """The k × k functional map of a point map.
+
+    On all source points this is the mass-weighted projection Φ_sᵀ M_s Π Φ_t; on a subset
+    (``p`` then gives the targets of ``src_rows``) it is the weighted least-squares fit.
+    """
+    if src_rows is None:
+        return src.evecs[:, :k].T @ (src.mass[:, None] * tgt.evecs[p, :k])
+    w = np.sqrt(src.mass[src_rows])[:, None]
+    return np.linalg.lstsq(w * src.evecs[src_rows, :k], w * tgt.evecs[p, :k], rcond=None)[0]
+
+
+def nearest_orthogonal(c: np.ndarray) -> np.ndarray:
+    """Polar factor U Vᵀ of C.
+
+    A map fitted to a partly flipped point map has its left/right-odd block shrunk towards
+    zero, not reversed; restoring unit singular values restores that block at full strength,
+    which is what lets ZoomOut settle on one consistent map.
+    """
+    u, _, vt = np.linalg.svd(c)
+    return u @ vt
+
+
+def zoomout(src: Surface, tgt: Surface, c: np.ndarray, k_final: int, step: int = 5,
+            src_rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Spectral upsampling (Melzi et al. 2019): alternate point map and larger functional map.
+
+    Returns the last functional map and the point map of ``src_rows`` (all points by default).
+    """
+    k = c.shape[0]
+    p = point_map(src, tgt, c, src_rows)
+    while k < k_final:
+        k = min(k + step, k_final)
+        c = map_to_functional(src, tgt, p, k, src_rows)
+        p = point_map(src, tgt, c, src_rows)
+    return c, p

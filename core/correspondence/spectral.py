@@ -1,0 +1,142 @@
+"""Unsupervised spectral shape matching: WKS → functional map → ZoomOut, orientation-checked.
+
+1. Wave kernel signatures on both unit-area surfaces; each source point's nearest target
+   descriptor gives a first, noisy point map (once on descriptors alone, once with rigidly
+   aligned positions as a weak tie-break between a point and its mirror partner).
+2. That map becomes small functional maps (a few sizes), each made orthogonal, and each also
+   composed with the source's intrinsic left/right symmetry: intrinsic descriptors cannot tell
+   a body from its mirror image, so both handednesses are tried.
+3. Every candidate is refined by ZoomOut on a subset; the one that best keeps the surfaces'
+   handedness (outward normals, see ``orientation``) is refined on all points.
+4. Every match gets a confidence; matches that fail the cycle test (source → target → source
+   lands far away), the descriptor test or the local orientation test are dropped.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..keyframes import InvalidInput, Keyframe, PairCorrespondence
+from .descriptors import wave_kernel_signature
+from .functional_map import map_to_functional, nearest_orthogonal, zoomout
+from .orientation import coarse_orientation, local_orientation
+from .rigid import rigid_alignment
+from .surface import Surface, build_surface
+
+
+@dataclass(frozen=True)
+class SpectralOptions:
+    n_eigen: int = 100              # basis size for descriptors and the final ZoomOut
+    k_starts: tuple[int, ...] = (16, 24)  # sizes of the starting functional maps
+    k_screen: int = 40              # ZoomOut size while candidates are compared
+    screen_points: int = 1500       # source points used while candidates are compared
+    extrinsic_weight: float = 0.1   # weight of aligned positions beside the descriptors
+    max_points: int = 6000          # larger point clouds are matched on a random subset
+    odd_threshold: float = 0.03     # descriptor energy below this marks an eigenfunction odd
+    cycle_tolerance: float = 0.03   # × diameter: source→target→source may land this far
+    descriptor_quantile: float = 0.95  # matches above this descriptor distance are dropped
+
+
+@dataclass
+class SpectralMatch:
+    correspondence: PairCorrespondence  # the kept matches, with confidences
+    dense: np.ndarray             # target index for every source point in ``source_rows``
+    source_rows: np.ndarray       # the source points matched (all, or a subset of a cloud)
+    handedness: float             # share of coarse neighbourhoods whose orientation is kept
+    seconds: dict[str, float]
+
+
+def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
+                   options: SpectralOptions = SpectralOptions()) -> SpectralMatch:
+    clock = {"start": time.perf_counter()}
+    rng = np.random.default_rng(seed)
+    s_rows = _rows(source, options.max_points, rng)
+    t_rows = _rows(target, options.max_points, rng)
+    src = build_surface(_subset(source, s_rows), options.n_eigen, "source")
+    tgt = build_surface(_subset(target, t_rows), options.n_eigen, "target")
+    clock["basis"] = time.perf_counter()
+    d_src = wave_kernel_signature(src.evals, src.evecs)
+    d_tgt = wave_kernel_signature(tgt.evals, tgt.evecs)
+    first_maps = [_descriptor_map(src, tgt, d_src, d_tgt, seed, w)
+                  for w in (0.0, options.extrinsic_weight)]
+
+    screen = np.sort(rng.choice(len(src.points), min(options.screen_points, len(src.points)),
+                                replace=False))
+    flip = _odd_signs(src, d_src, max(options.k_starts), options.odd_threshold)
+    best = None
+    candidates = [(p0, k, sign) for p0 in first_maps for k in options.k_starts
+                  for sign in (False, True)]
+    for p0, k, flipped in candidates:
+        c0 = nearest_orthogonal(map_to_functional(src, tgt, p0, k))
+        if flipped:
+            c0 = flip[:k, None] * c0
+        _, p_screen = zoomout(src, tgt, c0, options.k_screen, src_rows=screen)
+        score = coarse_orientation(src, tgt, p_screen, screen)
+        if best is None or score > best[0]:
+            best = (score, c0)
+    clock["screen"] = time.perf_counter()
+    handedness, c0 = best
+    c, p = zoomout(src, tgt, c0, options.n_eigen)
+    # The reverse map, for the cycle test, starts from the transpose (C is near-orthogonal).
+    _, q = zoomout(tgt, src, c[:24, :24].T.copy(), options.n_eigen)
+    clock["refine"] = time.perf_counter()
+
+    cycle = np.linalg.norm(src.points - src.points[q[p]], axis=1) / src.diameter
+    desc = np.linalg.norm(d_src - d_tgt[p], axis=1)
+    oriented = local_orientation(src, tgt, p) > 0
+    keep = oriented & (cycle < options.cycle_tolerance) & \
+        (desc <= np.quantile(desc, options.descriptor_quantile))
+    if keep.sum() < 4:
+        raise InvalidInput("could not find reliable correspondences between the keyframes")
+    conf = np.exp(-((cycle / options.cycle_tolerance) ** 2)) * \
+        np.exp(-((desc / (np.median(desc) + 1e-12)) ** 2) / 8.0)
+    corr = PairCorrespondence(s_rows[keep], t_rows[p[keep]], conf[keep])
+    names = list(clock)
+    seconds = {b: clock[b] - clock[a] for a, b in zip(names, names[1:])}
+    return SpectralMatch(corr, t_rows[p], s_rows, handedness, seconds)
+
+
+def _descriptor_map(src: Surface, tgt: Surface, d_src: np.ndarray, d_tgt: np.ndarray,
+                    seed: int, weight: float) -> np.ndarray:
+    """Nearest neighbours in descriptor space, with rigidly aligned positions as a tie-break.
+
+    On a left/right symmetric shape a point and its mirror partner have the same intrinsic
+    descriptors; the flip-protected rigid alignment says which side is which.
+    """
+    r, t = rigid_alignment(src.points, tgt.points, seed=seed)
+    moved = src.points @ r.T + t
+
+    def features(desc: np.ndarray, pos: np.ndarray, surf: Surface) -> np.ndarray:
+        desc = desc / np.sqrt(np.mean(np.sum(desc**2, axis=1)))
+        return np.hstack([desc, weight * pos / surf.diameter])
+
+    return cKDTree(features(d_tgt, tgt.points, tgt)).query(
+        features(d_src, moved, tgt), workers=-1)[1]
+
+
+def _odd_signs(src: Surface, desc: np.ndarray, k: int, threshold: float) -> np.ndarray:
+    """−1 for eigenfunctions odd under the shape's left/right symmetry, +1 otherwise.
+
+    Descriptors are symmetric functions, so their projection on an odd eigenfunction
+    vanishes; a near-zero projection is how odd eigenfunctions are recognised.
+    """
+    proj = np.linalg.norm(src.evecs[:, :k].T @ (src.mass[:, None] * desc), axis=1)
+    return np.where(proj < threshold * proj.max(), -1.0, 1.0)
+
+
+def _rows(kf: Keyframe, limit: int, rng: np.random.Generator) -> np.ndarray:
+    n = len(kf.vertices)
+    if kf.is_mesh or n <= limit:
+        return np.arange(n)
+    return np.sort(rng.choice(n, limit, replace=False))
+
+
+def _subset(kf: Keyframe, rows: np.ndarray) -> Keyframe:
+    if kf.is_mesh or len(rows) == len(kf.vertices):
+        return kf
+    normals = None if kf.normals is None else kf.normals[rows]
+    return Keyframe(kf.vertices[rows], None, normals)
