@@ -28,6 +28,7 @@ class Settings(BaseSettings):
     heartbeat_s: float = 5.0
     checkpoint_every_s: float = 10.0  # a killed job loses at most this much training
     max_attempts: int = 3
+    db_retry_s: float = 120.0        # a worker keeps retrying a finished job's write this long
     reaper_interval_s: float = 10.0
     requeue_after_s: float = 120.0   # a queued job untouched this long is sent again
     train_time_limit_s: float = 3600.0

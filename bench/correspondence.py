@@ -6,7 +6,8 @@
 For every pair and input kind it runs ``core.correspondence.estimate_correspondence`` and
 prints a markdown table: mean geodesic error / √area and the share of points within 5% of
 the target's diameter, both for the dense map (every source point) and for the matches the
-estimator kept, plus the number kept and the seconds taken. Geodesics are heat-method
+estimator kept, plus the number kept (or "refused" when too few pass its checks to be
+trusted) and the seconds taken. Geodesics are heat-method
 distances (potpourri3d) on the ground-truth target mesh; a point-cloud or scan point stands
 for the mesh vertex its ground-truth triangle weights most.
 """
@@ -23,8 +24,8 @@ import potpourri3d as pp3d
 import trimesh
 
 from core.correspondence import estimate_correspondence
-from core.correspondence.spectral import spectral_match
-from core.keyframes import Keyframe
+from core.correspondence.spectral import SpectralOptions, spectral_match
+from core.keyframes import InvalidInput, Keyframe
 
 PAIRS = {  # name: (folder, source file, target file)
     "a01": ("a_motion", "key_00", "key_01"),
@@ -123,10 +124,14 @@ def geodesic_errors(case: Case, src_idx: np.ndarray, tgt_idx: np.ndarray,
 
 def run_case(case: Case, n_points: int, seed: int) -> dict:
     t0 = time.perf_counter()
-    corr = estimate_correspondence(case.source, case.target, seed=seed)
+    try:
+        corr = estimate_correspondence(case.source, case.target, seed=seed)
+    except InvalidInput:
+        corr = None  # refused as unreliable: scored on the dense map only
     seconds = time.perf_counter() - t0
-    # The dense map is the spectral matcher's; for these sizes it is also what was kept above.
-    dense = spectral_match(case.source, case.target, seed=seed)
+    # The dense map is the spectral matcher's (for these sizes it is what made ``corr``).
+    dense = spectral_match(case.source, case.target, seed=seed,
+                           options=SpectralOptions(min_kept_share=0.0))
     mesh = trimesh.Trimesh(case.gt_vertices, case.gt_faces, process=False)
     solver = pp3d.MeshHeatMethodDistanceSolver(case.gt_vertices, case.gt_faces)
     sqrt_area = float(np.sqrt(mesh.area))
@@ -142,9 +147,12 @@ def run_case(case: Case, n_points: int, seed: int) -> dict:
         return float(err.mean() / sqrt_area), float(np.mean(err < 0.05 * diameter))
 
     d_err, d_ok = score(dense.source_rows, dense.dense)
-    k_err, k_ok = score(corr.source, corr.target)
+    if corr is None:
+        k_err, k_ok, kept = float("nan"), float("nan"), "refused"
+    else:
+        (k_err, k_ok), kept = score(corr.source, corr.target), str(len(corr))
     return {"dense_err": d_err, "dense_ok": d_ok, "kept_err": k_err, "kept_ok": k_ok,
-            "kept": len(corr), "n": len(case.source.vertices), "seconds": seconds}
+            "kept": kept, "n": len(case.source.vertices), "seconds": seconds}
 
 
 def main(argv: list[str] | None = None) -> None:

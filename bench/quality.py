@@ -2,6 +2,7 @@
 
     python -m bench.quality --data ../shared/data/human-13k [--scenarios pair,sequence,large]
                             [--budget 120] [--fraction 0.1] [--resolution 128]
+                            [--correspondences truth|estimated|both]
 
 For each scenario it trains one model with the ground-truth correspondences subsampled to
 ``--fraction`` and prints a markdown table of CD (×10⁴), HD (×10²), SAσ (×10) and vertex RMSE
@@ -61,11 +62,15 @@ def load(data: Path, name: str) -> Scenario:
     raise SystemExit(f"unknown scenario {name!r}")
 
 
-def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int) -> dict:
+def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
+        estimated: bool = False) -> dict:
     rng = np.random.default_rng(seed)
     kfs = [Keyframe(v, sc.faces) for v in sc.keyframes]
-    corr = [subsample_correspondence(same_order_correspondence(a, b), fraction, rng)
-            for a, b in zip(kfs[:-1], kfs[1:])]
+    if estimated:  # none given: the engine estimates them (core.correspondence)
+        corr = [None] * (len(kfs) - 1)
+    else:
+        corr = [subsample_correspondence(same_order_correspondence(a, b), fraction, rng)
+                for a, b in zip(kfs[:-1], kfs[1:])]
     cfg = TrainConfig(budget_s=budget * (len(kfs) - 1), steps=100000, seed=seed)
     t0 = time.perf_counter()
     result = train(Sequence(kfs, sc.key_times, corr), cfg)
@@ -118,7 +123,8 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             "SAsigma x10": 10 * surface_area_std(vals["area"]),
             "RMSE cm": 100 * float(np.mean(vals["rmse"])) if "rmse" in vals else None,
         }
-    return {"scenario": sc.name, "train_s": train_s, "steps": result.steps,
+    name = sc.name + (" (estimated corr.)" if estimated else "")
+    return {"scenario": name, "train_s": train_s, "steps": result.steps,
             "target_rmse_cm": 100 * reach, "frame_s": float(np.mean(frame_s)),
             "methods": summary}
 
@@ -148,6 +154,8 @@ def main() -> None:
                     help="training seconds per pair of keyframes (a sequence of K keyframes "
                          "gets K-1 times this)")
     ap.add_argument("--fraction", type=float, default=0.1)
+    ap.add_argument("--correspondences", choices=["truth", "estimated", "both"], default="truth",
+                    help="train on --fraction of the true matches, on estimated ones, or both")
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="also write the raw results here")
@@ -155,10 +163,13 @@ def main() -> None:
     if not args.data.exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
     results = []
+    modes = {"truth": [False], "estimated": [True], "both": [False, True]}[args.correspondences]
     for name in args.scenarios.split(","):
-        r = run(load(args.data, name), args.budget, args.fraction, args.resolution, args.seed)
-        results.append(r)
-        print(table([r]), flush=True)
+        for estimated in modes:
+            r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
+                    args.seed, estimated)
+            results.append(r)
+            print(table([r]), flush=True)
     print("\n" + table(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))

@@ -132,3 +132,13 @@ def test_a_shape_in_many_fragments_is_refused():
     with pytest.raises(InvalidInput, match="disconnected"):
         estimate_correspondence(Keyframe(frag.vertices, frag.faces),
                                 Keyframe(whole.vertices, whole.faces))
+
+
+def test_estimation_is_deterministic_so_a_resumed_job_sees_the_same_matches():
+    m = _creature()
+    src = Keyframe(m.vertices, m.faces)
+    tgt = Keyframe(_bend(m.vertices, 30), m.faces)
+    a, b = estimate_correspondence(src, tgt, seed=3), estimate_correspondence(src, tgt, seed=3)
+    np.testing.assert_array_equal(a.source, b.source)
+    np.testing.assert_array_equal(a.target, b.target)
+    np.testing.assert_allclose(a.confidence, b.confidence)

@@ -102,3 +102,49 @@ def test_api_key_and_body_limit(tmp_path):
             assert big.headers["content-type"] == "application/problem+json"
     finally:
         svc.stop()
+
+
+@pytest.mark.skipif(not (postgres_available() and redis_available()),
+                    reason="PostgreSQL and Redis on 127.0.0.1 are needed")
+def test_database_outage_gives_503_then_recovers_and_the_job_finishes(tmp_path):
+    from tcp_proxy import TcpProxy
+    from test_service import _reset_postgres, _reset_redis
+    _reset_postgres()
+    _reset_redis()
+    proxy = TcpProxy(("127.0.0.1", 5432))
+    proxy.start()
+    url = f"postgresql+psycopg://postgres@127.0.0.1:{proxy.port}/test"
+    svc = Service(tmp_path, url, REDIS_URL)
+    svc.migrate()
+    svc.start_api()
+    svc.start_worker()
+    manifest = json.dumps({"correspondences": "same_order",
+                           "options": {"preset": "draft", "budget_s": 12}})
+    try:
+        with svc.client() as c:
+            sid = upload(c, sphere_files(), manifest).json()["id"]
+            wait_status(c, sid, {"training"}, timeout=90)
+            proxy.cut()
+            outage_end = time.time() + 5
+            answers = []
+            while time.time() < outage_end:
+                answers.append(c.get(f"/sequences/{sid}"))
+                time.sleep(0.5)
+            refused_upload = upload(c, sphere_files(), manifest)
+            ready = c.get("/readyz")
+            proxy.start()
+            for r in answers + [refused_upload]:
+                assert r.status_code == 503, r.text
+                assert r.headers["content-type"].startswith("application/problem+json")
+                assert r.headers["retry-after"]
+                assert "database" in r.json()["detail"]
+            assert ready.status_code == 503
+            assert ready.json()["checks"]["database"].startswith("unreachable")
+            final = wait_status(c, sid, {"ready", "failed"}, timeout=150)
+            assert final["status"] == "ready", final
+            # The refused upload left nothing behind: one sequence only.
+            assert [s["id"] for s in c.get("/sequences").json()["items"]] == [sid]
+            assert c.get(f"/sequences/{sid}/frame", params={"t": 0.5}).status_code == 200
+    finally:
+        svc.stop()
+        proxy.cut()

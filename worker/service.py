@@ -2,12 +2,18 @@
 
 Progress and the lease are written every ``heartbeat_s``; a checkpoint is stored on the same
 schedule as the engine makes them, so a job whose worker is killed resumes where it stopped.
+A database that is briefly unreachable does not stop training: a heartbeat or checkpoint
+that cannot be written is skipped (the next one follows within seconds), and the final
+writes are retried until the database answers again or ``db_retry_s`` runs out.
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from typing import Callable, TypeVar
+
+from sqlalchemy.exc import OperationalError
 
 from app import jobs
 from app.db import session_factory
@@ -21,6 +27,29 @@ log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint"
 MODEL = "model"
 CURVE_POINTS = 200
+T = TypeVar("T")
+
+
+def _skip_if_unreachable(fn: Callable[[], T], default: T, what: str) -> T:
+    try:
+        return fn()
+    except OperationalError as exc:
+        log.warning("database unreachable, %s skipped: %s", what, exc.__class__.__name__)
+        return default
+
+
+def _retry_until_reachable(fn: Callable[[], T], what: str, within_s: float) -> T:
+    deadline = time.monotonic() + within_s
+    delay = 0.5
+    while True:
+        try:
+            return fn()
+        except OperationalError:
+            if time.monotonic() + delay > deadline:
+                raise
+            log.warning("database unreachable, retrying %s in %.1f s", what, delay)
+            time.sleep(delay)
+            delay = min(2 * delay, 5.0)
 
 
 def job_store() -> jobs.JobStore:
@@ -64,10 +93,13 @@ def run_training(sequence_id: str, worker: str) -> str:
         if len(curve) > CURVE_POINTS:
             del curve[1::2]  # keep the whole run at half the density
         latest["curve"] = list(curve)
-        return store.heartbeat(sequence_id, worker, settings.lease_s, dict(latest))
+        return _skip_if_unreachable(
+            lambda: store.heartbeat(sequence_id, worker, settings.lease_s, dict(latest)),
+            False, "heartbeat")
 
     def on_checkpoint(blob: bytes) -> None:
-        store.put_blob(sequence_id, CHECKPOINT, blob)
+        _skip_if_unreachable(lambda: store.put_blob(sequence_id, CHECKPOINT, blob), None,
+                             "checkpoint")
 
     t0 = time.perf_counter()
     try:
@@ -79,10 +111,14 @@ def run_training(sequence_id: str, worker: str) -> str:
     except InvalidInput as exc:
         store.finish(sequence_id, worker, "failed", error=str(exc))
         return "failed"
-    store.put_blob(sequence_id, MODEL, artifact.dumps(result.model))
+    train_seconds = time.perf_counter() - t0
+    model = artifact.dumps(result.model)
     done = dict(latest, phase="done", percent=100.0, eta_s=0.0)
-    store.finish(sequence_id, worker, "ready", progress=done,
-                 train_seconds=time.perf_counter() - t0)
+    _retry_until_reachable(lambda: store.put_blob(sequence_id, MODEL, model), "model write",
+                           settings.db_retry_s)
+    _retry_until_reachable(lambda: store.finish(sequence_id, worker, "ready", progress=done,
+                                                train_seconds=train_seconds),
+                           "finish", settings.db_retry_s)
     return "ready"
 
 

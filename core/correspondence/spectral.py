@@ -9,7 +9,8 @@
 3. Every candidate is refined by ZoomOut on a subset; the one that best keeps the surfaces'
    handedness (outward normals, see ``orientation``) is refined on all points.
 4. Every match gets a confidence; matches that fail the cycle test (source → target → source
-   lands far away), the descriptor test or the local orientation test are dropped.
+   lands far away), the descriptor test or the local orientation test are dropped. When
+   fewer than ``min_kept_share`` survive, the pair is refused with a message instead.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ class SpectralOptions:
     odd_threshold: float = 0.03     # descriptor energy below this marks an eigenfunction odd
     cycle_tolerance: float = 0.03   # × diameter: source→target→source may land this far
     descriptor_quantile: float = 0.95  # matches above this descriptor distance are dropped
+    min_kept_share: float = 0.1     # fewer kept matches than this share: refuse to guess
 
 
 @dataclass
@@ -90,8 +92,13 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     oriented = local_orientation(src, tgt, p) > 0
     keep = oriented & (cycle < options.cycle_tolerance) & \
         (desc <= np.quantile(desc, options.descriptor_quantile))
-    if keep.sum() < 4:
-        raise InvalidInput("could not find reliable correspondences between the keyframes")
+    if keep.sum() < max(4, options.min_kept_share * len(keep)):
+        # Measured: below this share the kept matches are mostly wrong (bare point clouds,
+        # partial scans), and wrong matches drag the velocity field; better to say so.
+        raise InvalidInput(
+            f"could not estimate reliable correspondences: only {int(keep.sum())} of "
+            f"{len(keep)} matches passed the consistency checks; give some matches for this "
+            f"pair, or \"same_order\" if the keyframes share a vertex order")
     conf = np.exp(-((cycle / options.cycle_tolerance) ** 2)) * \
         np.exp(-((desc / (np.median(desc) + 1e-12)) ** 2) / 8.0)
     corr = PairCorrespondence(s_rows[keep], t_rows[p[keep]], conf[keep])

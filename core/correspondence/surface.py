@@ -81,7 +81,11 @@ def build_surface(kf: Keyframe, n_eigen: int, name: str) -> Surface:
 def _eigen(lap: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     m = sp.diags(mass)
     # Shift-invert just below zero: the smallest eigenpairs converge in a few iterations.
-    evals, evecs = eigsh(lap, k=k, M=m, sigma=-1e-8 * float(lap.diagonal().mean()), which="LM")
+    # A fixed start vector: ARPACK's default is random, and a resumed job must see the same
+    # basis (hence the same correspondences) as its first attempt.
+    v0 = np.random.default_rng(0).standard_normal(lap.shape[0])
+    evals, evecs = eigsh(lap, k=k, M=m, sigma=-1e-8 * float(lap.diagonal().mean()),
+                         which="LM", v0=v0)
     order = np.argsort(evals)
     return np.maximum(evals[order], 0.0), evecs[:, order]
 
