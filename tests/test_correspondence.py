@@ -15,13 +15,13 @@ def _rot(axis, deg):
     return trimesh.transformations.rotation_matrix(np.radians(deg), axis)[:3, :3]
 
 
-def _creature() -> trimesh.Trimesh:
+def _creature(subdivisions: int = 4) -> trimesh.Trimesh:
     """A left/right symmetric blob: a body with arms, legs, a head and a nose in front.
 
     x is left/right, y back/front, z up; only x → −x maps it onto itself, so intrinsic
     descriptors confuse the arms, and nothing else.
     """
-    m = trimesh.creation.icosphere(subdivisions=4)
+    m = trimesh.creation.icosphere(subdivisions=subdivisions)
     v = m.vertices * [0.45, 0.3, 1.0]
     d = m.vertices
     for centre, height, width in (((1, 0, 0.4), 0.7, 0.15), ((-1, 0, 0.4), 0.7, 0.15),  # arms
@@ -142,3 +142,12 @@ def test_estimation_is_deterministic_so_a_resumed_job_sees_the_same_matches():
     np.testing.assert_array_equal(a.source, b.source)
     np.testing.assert_array_equal(a.target, b.target)
     np.testing.assert_allclose(a.confidence, b.confidence)
+
+
+def test_a_large_mesh_is_matched_on_a_decimated_copy_and_indexed_in_the_original():
+    m = _creature(subdivisions=5)  # 10,242 vertices: above the matching size
+    src = Keyframe(m.vertices, m.faces)
+    tgt = Keyframe(_bend(m.vertices, 20), m.faces)
+    c = estimate_correspondence(src, tgt)
+    assert c.source.max() < len(m.vertices) and len(np.unique(c.source)) == len(c)
+    assert np.mean(_correct(m.vertices, c, float(np.linalg.norm(m.extents)))) > 0.97
