@@ -46,7 +46,46 @@ def problem_responses(*codes: int) -> dict:
                 "content": {MEDIA_TYPE: {}}} for c in codes}
 
 
+def document(app: FastAPI) -> None:
+    """Make the OpenAPI document say what the handlers below really send.
+
+    FastAPI documents its validation errors as application/json ``HTTPValidationError``,
+    and a response ``model`` under application/json; ours are all problem+json. Multipart routes can also answer 400 (a body that is not valid
+    multipart at all, refused by the parser before validation).
+    """
+    def openapi() -> dict:
+        if app.openapi_schema:
+            return app.openapi_schema
+        from fastapi.openapi.utils import get_openapi
+        schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                             routes=app.routes)
+        problem = {"$ref": "#/components/schemas/Problem"}
+        schema.setdefault("components", {}).setdefault("schemas", {})["Problem"] = \
+            Problem.model_json_schema()
+        for path in schema.get("paths", {}).values():
+            for op in path.values():
+                responses = op.get("responses", {})
+                if "422" in responses:
+                    responses["422"] = {"description": "Invalid request",
+                                        "content": {MEDIA_TYPE: {"schema": problem}}}
+                for code, resp in responses.items():
+                    if code >= "400" and MEDIA_TYPE in resp.get("content", {}):
+                        resp["content"] = {MEDIA_TYPE: {"schema": problem}}
+                body = op.get("requestBody", {}).get("content", {})
+                if "multipart/form-data" in body and "400" not in responses:
+                    responses["400"] = {"description": "Malformed multipart body",
+                                        "content": {MEDIA_TYPE: {"schema": problem}}}
+        for name in ("HTTPValidationError", "ValidationError"):
+            schema["components"]["schemas"].pop(name, None)
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi
+
+
 def install(app: FastAPI) -> None:
+    document(app)
+
     @app.exception_handler(ProblemError)
     async def _problem(request: Request, exc: ProblemError):
         return problem_response(request, exc.status, exc.detail, exc.title, exc.headers)

@@ -148,3 +148,69 @@ def test_database_outage_gives_503_then_recovers_and_the_job_finishes(tmp_path):
     finally:
         svc.stop()
         proxy.cut()
+
+
+class _OwnRedis:
+    """A redis-server of the test's own, with append-only persistence, that can be killed."""
+
+    def __init__(self, folder) -> None:
+        from service_harness import free_port
+        self.port = free_port()
+        self.folder = folder
+        self.proc = None
+
+    def start(self) -> None:
+        import subprocess
+        import redis
+        self.proc = subprocess.Popen(
+            ["redis-server", "--port", str(self.port), "--bind", "127.0.0.1", "--save", "",
+             "--appendonly", "yes", "--appendfsync", "always", "--dir", str(self.folder)],
+            stdout=subprocess.DEVNULL)
+        deadline = time.time() + 20
+        while time.time() < deadline:
+            try:
+                if redis.Redis(port=self.port, socket_timeout=1).ping():
+                    return
+            except redis.exceptions.ConnectionError:
+                time.sleep(0.1)
+        raise RuntimeError("redis-server did not start")
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait(timeout=10)
+
+    @property
+    def url(self) -> str:
+        return f"redis://127.0.0.1:{self.port}/0"
+
+
+@pytest.mark.skipif(not postgres_available(), reason="PostgreSQL on 127.0.0.1 is needed")
+def test_redis_killed_and_restarted_with_jobs_queued_and_one_running_loses_none(tmp_path):
+    import shutil
+    if shutil.which("redis-server") is None:
+        pytest.skip("redis-server is not installed")
+    from test_service import _reset_postgres
+    _reset_postgres()
+    broker = _OwnRedis(tmp_path)
+    broker.start()
+    svc = Service(tmp_path / "svc", POSTGRES_URL, broker.url)
+    svc.migrate()
+    svc.start_api()
+    svc.start_worker()
+    manifest = json.dumps({"correspondences": "same_order",
+                           "options": {"preset": "draft", "budget_s": 5}})
+    try:
+        with svc.client() as c:
+            ids = [upload(c, sphere_files(0.2 + 0.05 * i), manifest).json()["id"]
+                   for i in range(3)]
+            wait_status(c, ids[0], {"training"}, timeout=90)
+            queued = [c.get(f"/sequences/{i}").json()["status"] for i in ids[1:]]
+            broker.kill()          # SIGKILL: no shutdown save, only the append-only file
+            time.sleep(3)
+            broker.start()
+            finals = [wait_status(c, i, {"ready", "failed"}, timeout=240) for i in ids]
+    finally:
+        svc.stop()
+        broker.kill()
+    assert queued == ["queued", "queued"]
+    assert [f["status"] for f in finals] == ["ready"] * 3, finals
