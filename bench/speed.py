@@ -51,12 +51,12 @@ def timed(fn, repeats: int) -> float:
     return float(np.median(best))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=Path("../shared/data/human-13k"))
     ap.add_argument("--train-s", type=float, default=30.0)
     ap.add_argument("--repeats", type=int, default=5)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     configure_torch()
     kfs = keyframes(args.data)
     rng = np.random.default_rng(0)

@@ -1,0 +1,172 @@
+"""Service load run: frame requests against the embedded service while a job trains.
+
+    python -m bench.load [--requests 200] [--concurrency 4] [--max-s 120]
+
+Starts ``fourdeform serve`` on a free loopback port with a fresh data directory, trains one
+small sequence to ``ready``, starts a second, longer job, and while that one trains sends
+bounded batches of requests (count and wall time both capped): cached frames (the same t
+again and again), uncached ``points`` frames (a new t each time) and uncached 64³ meshes.
+Prints requests per second and p50/p99 latency, each as a ratio to the p50 of ``/healthz``
+measured in the same run, and how far the training job advanced meanwhile. Traffic goes to
+127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import closing
+
+import httpx
+import numpy as np
+import trimesh
+
+
+def _free_port() -> int:
+    with closing(socket.socket()) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _bar_files(bend: float) -> list[tuple[str, bytes]]:
+    bar = trimesh.creation.box(extents=(1.0, 0.2, 0.2)).subdivide().subdivide().subdivide()
+    v = bar.vertices.copy()
+    bent = v.copy()
+    bent[:, 1] += bend * v[:, 0] ** 2
+    return [("k0.ply", bar.export(file_type="ply")),
+            ("k1.ply", trimesh.Trimesh(bent, bar.faces).export(file_type="ply"))]
+
+
+def _upload(c: httpx.Client, bend: float, budget_s: float) -> str:
+    manifest = json.dumps({"correspondences": "same_order",
+                           "options": {"preset": "draft", "budget_s": budget_s}})
+    files = [("keyframes", (n, io.BytesIO(b), "application/octet-stream"))
+             for n, b in _bar_files(bend)]
+    r = c.post("/sequences", files=files, data={"manifest": manifest})
+    r.raise_for_status()
+    return r.json()["id"]
+
+
+def _wait(c: httpx.Client, sid: str, statuses: set[str], timeout: float) -> dict:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        body = c.get(f"/sequences/{sid}").json()
+        if body["status"] in statuses:
+            return body
+        time.sleep(0.5)
+    raise SystemExit(f"sequence {sid} did not reach {statuses} in {timeout} s")
+
+
+def _burst(url: str, paths: list[str], concurrency: int, max_s: float) -> dict:
+    """Send every path (stopping at max_s); latency per request, failures counted."""
+    deadline = time.perf_counter() + max_s
+    lat: list[float] = []
+    failed = 0
+
+    local = threading.local()
+
+    def one(path: str) -> tuple[float, bool]:
+        if time.perf_counter() > deadline:
+            return float("nan"), False
+        if not hasattr(local, "client"):  # one keep-alive connection per client thread
+            local.client = httpx.Client(base_url=url, timeout=60)
+        t0 = time.perf_counter()
+        ok = local.client.get(path).status_code == 200
+        return time.perf_counter() - t0, ok
+
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(concurrency) as pool:
+        for dt, ok in pool.map(one, paths):
+            if ok and np.isfinite(dt):
+                lat.append(dt)
+            else:
+                failed += 1
+    wall = time.perf_counter() - t0
+    arr = np.array(lat) if lat else np.array([np.nan])
+    return {"n": len(lat), "failed": failed, "rps": len(lat) / wall,
+            "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99))}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--requests", type=int, default=400, help="requests per batch (≤)")
+    ap.add_argument("--concurrency", type=int, default=4)
+    ap.add_argument("--max-s", type=float, default=120.0, help="wall-time cap per batch")
+    ap.add_argument("--train-s", type=float, default=90.0, help="budget of the job under load")
+    args = ap.parse_args(argv)
+
+    port = _free_port()
+    url = f"http://127.0.0.1:{port}"
+    data = tempfile.mkdtemp(prefix="fourdeform-load-")
+    env = dict(os.environ, FOURDEFORM_DATA_DIR=data)
+    log = open(os.path.join(data, "service.log"), "w")  # noqa: SIM115 (lives as long as the server)
+    server = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
+                               "--data-dir", data], env=env, start_new_session=True,
+                              stdout=log, stderr=subprocess.STDOUT)
+    try:
+        with httpx.Client(base_url=url, timeout=60) as c:
+            deadline = time.time() + 90
+            while True:
+                try:
+                    if c.get("/healthz").status_code == 200:
+                        break
+                except httpx.HTTPError:
+                    pass
+                if time.time() > deadline:
+                    raise SystemExit("the service did not start")
+                time.sleep(0.3)
+            ready = _upload(c, 0.3, 8.0)
+            _wait(c, ready, {"ready"}, 300)
+            busy = _upload(c, 0.5, args.train_s)
+            _wait(c, busy, {"training"}, 120)
+            deadline = time.time() + 120
+            while (step_before := c.get(f"/sequences/{busy}").json()["progress"].get("step")) is None:
+                if time.time() > deadline:
+                    raise SystemExit("the training job made no progress")
+                time.sleep(0.5)
+            t_before = time.perf_counter()
+
+        n = args.requests
+        frame = f"/sequences/{ready}/frame"
+        batches = {
+            "GET /healthz (baseline)": ["/healthz"] * n,
+            "cached frame (points, same t)": [f"{frame}?t=0.5&kind=points&format=npy"] * n,
+            "uncached frame (points, new t)": [f"{frame}?t={0.001 * i:.3f}&kind=points&format=npy"
+                                               for i in range(1, n + 1)],
+            "uncached frame (mesh 64³, new t)": [f"{frame}?t={0.5 + 0.001 * i:.3f}&kind=mesh"
+                                                 f"&resolution=64&format=ply"
+                                                 for i in range(1, max(n // 10, 5) + 1)],
+        }
+        results = {name: _burst(url, paths, args.concurrency, args.max_s)
+                   for name, paths in batches.items()}
+        load_s = time.perf_counter() - t_before
+        time.sleep(6)  # progress is written every heartbeat (5 s by default)
+        with httpx.Client(base_url=url, timeout=60) as c:
+            after = c.get(f"/sequences/{busy}").json()
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=30)
+
+    base = results["GET /healthz (baseline)"]["p50"]
+    print(f"embedded service on loopback, {args.concurrency} concurrent clients, "
+          f"while sequence {busy[:8]} trained (status {after['status']}, "
+          f"steps {step_before} → {after['progress'].get('step')} from before the {load_s:.0f} s of load to 6 s after it)\n")
+    print("| requests | done | failed | req/s | p50 (ms) | p99 (ms) | p50 × healthz p50 |")
+    print("|---|---|---|---|---|---|---|")
+    for name, r in results.items():
+        print(f"| {name} | {r['n']} | {r['failed']} | {r['rps']:.1f} | {1e3 * r['p50']:.1f} "
+              f"| {1e3 * r['p99']:.1f} | {r['p50'] / base:.1f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+"""The benchmark scripts run end to end on a few steps, so they cannot rot (no figures checked)."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from bench import correspondence, load, quality, speed
+
+
+def test_speed_benchmark_runs(capsys):
+    speed.main(["--train-s", "2", "--repeats", "1", "--data", "/nonexistent"])
+    out = capsys.readouterr().out
+    assert "training step" in out and "mesh" in out
+
+
+def test_load_benchmark_serves_every_frame_while_a_job_trains(capsys):
+    load.main(["--requests", "20", "--concurrency", "2", "--train-s", "30", "--max-s", "60"])
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| ") and "failed" not in line]
+    assert len(rows) == 4
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert int(cells[1]) > 0 and int(cells[2]) == 0, row  # done > 0, failed == 0
+    assert re.search(r"status training", out)
+
+
+def test_correspondence_benchmark_runs(shared_data, capsys):
+    correspondence.main(["--data", str(shared_data / "human-5k"), "--cases", "a01",
+                         "--inputs", "mesh", "--points", "20"])
+    assert "| a01 | mesh |" in capsys.readouterr().out
+
+
+def test_quality_benchmark_runs(shared_data, capsys):
+    quality.main(["--data", str(shared_data / "human-5k"), "--scenarios", "pair",
+                  "--budget", "2", "--resolution", "32"])
+    assert "ours (advected)" in capsys.readouterr().out
