@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fastapi import Depends, FastAPI, Request
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from . import problems
@@ -13,6 +13,7 @@ from .cache import LRU
 from .db import session_factory
 from .deps import require_api_key
 from .jobs import JobStore
+from .quota import UploadQuota
 from .routes import frames, health, sequences
 from .settings import Settings, get_settings
 
@@ -32,16 +33,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.frames = LRU(settings.frame_cache_entries)
     problems.install(app)
 
+    quota = UploadQuota(settings.client_upload_bytes_per_hour)
+
     @app.middleware("http")
     async def limit_body(request: Request, call_next):
         # Refuse oversized bodies before reading them, as problem+json (not plain text).
         length = request.headers.get("content-length")
-        if length is not None and length.isdigit() and int(length) > settings.max_upload_bytes:
-            return JSONResponse(
-                {"type": "about:blank", "title": "Content Too Large", "status": 413,
-                 "detail": f"request body exceeds {settings.max_upload_bytes} bytes",
-                 "instance": request.url.path},
-                status_code=413, media_type=problems.MEDIA_TYPE)
+        size = int(length) if length is not None and length.isdigit() else 0
+        if size > settings.max_upload_bytes:
+            return problems.problem_response(
+                request, 413, f"request body exceeds {settings.max_upload_bytes} bytes",
+                "Content Too Large")
+        if request.method in ("POST", "PUT", "PATCH") and size:
+            client = request.client.host if request.client else "unknown"
+            wait = quota.admit(client, size)
+            if wait is not None:
+                return problems.problem_response(
+                    request, 429, f"upload quota of {settings.client_upload_bytes_per_hour} "
+                                  f"bytes per hour used up for {client}; retry in {wait:.0f} s",
+                    headers={"Retry-After": str(int(wait + 0.999))})
         return await call_next(request)
 
     # The dashboard's files are public; the API calls it makes carry the key when one is set.

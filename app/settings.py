@@ -18,6 +18,9 @@ class Settings(BaseSettings):
                                             "in data_dir (embedded mode)")
     api_key: str | None = Field(None, description="if set, required as X-API-Key")
     max_upload_bytes: int = 256 * 1024 * 1024
+    client_upload_bytes_per_hour: int = Field(
+        4 * 1024**3, description="bytes one client address may upload per sliding hour "
+                                 "(0: no limit); over it, 429 with Retry-After")
     max_keyframe_bytes: int = 128 * 1024 * 1024
     max_deform_points: int = 2_000_000
     max_resolution: int = 256

@@ -104,6 +104,25 @@ def test_api_key_and_body_limit(tmp_path):
         svc.stop()
 
 
+def test_per_client_upload_quota_answers_429_with_retry_after(tmp_path):
+    size = len(b"".join(b for _, b in sphere_files()))
+    svc = Service(tmp_path, client_upload_bytes_per_hour=int(size * 1.5))
+    svc.migrate()
+    svc.start_api()
+    try:
+        with svc.client() as c:
+            first = upload(c, sphere_files(), json.dumps({"correspondences": "same_order"}))
+            assert first.status_code == 202, first.text
+            second = upload(c, sphere_files(), json.dumps({"correspondences": "same_order"}))
+            assert second.status_code == 429
+            assert second.headers["content-type"] == "application/problem+json"
+            assert 0 < int(second.headers["retry-after"]) <= 3600
+            assert "quota" in second.json()["detail"]
+            assert c.get("/sequences").json()["total"] == 1  # reading is not limited
+    finally:
+        svc.stop()
+
+
 @pytest.mark.skipif(not (postgres_available() and redis_available()),
                     reason="PostgreSQL and Redis on 127.0.0.1 are needed")
 def test_database_outage_gives_503_then_recovers_and_the_job_finishes(tmp_path):

@@ -95,7 +95,7 @@ async def get_frame(
 
 @router.post("/{sequence_id}/deform", responses={
     200: {"description": "the deformed geometry", "content": {m: {} for m in MEDIA_TYPES.values()}},
-    **problem_responses(401, 404, 409, 413, 422)}, response_class=Response)
+    **problem_responses(401, 404, 409, 413, 422, 429)}, response_class=Response)
 async def deform_upload(
     sequence_id: str, request: Request, store: StoreDep, settings: SettingsDep,
     file: Annotated[UploadFile, File(description="points or mesh aligned with keyframe k")],

@@ -42,7 +42,7 @@ def _parse_manifest(text: str | None) -> Manifest:
 
 
 @router.post("", status_code=202, response_model=SequenceOut,
-             responses=problem_responses(401, 409, 413, 422, 503))
+             responses=problem_responses(401, 409, 413, 422, 429, 503))
 async def create_sequence(
     request: Request, response: Response, store: StoreDep, settings: SettingsDep,
     keyframes: Annotated[list[UploadFile], File(description="keyframe files, in time order")],

@@ -1,0 +1,34 @@
+"""The per-client upload quota: a sliding hour of bytes per client address."""
+
+from app.quota import WINDOW_S, UploadQuota
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_uploads_within_the_quota_pass_and_the_next_one_waits_for_the_oldest_to_expire():
+    clock = Clock()
+    q = UploadQuota(100, clock)
+    assert q.admit("a", 60) is None
+    clock.now += 100
+    assert q.admit("a", 30) is None
+    wait = q.admit("a", 20)                    # 110 > 100: the first 60 must leave first
+    assert wait == WINDOW_S - 100
+    assert q.admit("b", 100) is None           # another client has its own window
+    clock.now += wait
+    assert q.admit("a", 20) is None
+
+
+def test_an_upload_larger_than_the_whole_quota_is_told_to_wait_a_full_window():
+    q = UploadQuota(100, Clock())
+    assert q.admit("a", 101) == WINDOW_S
+
+
+def test_zero_means_no_limit():
+    q = UploadQuota(0, Clock())
+    assert all(q.admit("a", 10**12) is None for _ in range(3))
