@@ -39,7 +39,9 @@ def _free_port() -> int:
 
 
 def _bar_files(bend: float) -> list[tuple[str, bytes]]:
-    bar = trimesh.creation.box(extents=(1.0, 0.2, 0.2)).subdivide().subdivide().subdivide()
+    bar = trimesh.creation.box(extents=(1.0, 0.2, 0.2))
+    for _ in range(5):
+        bar = bar.subdivide()  # 6,146 vertices: frames of a realistic size
     v = bar.vertices.copy()
     bent = v.copy()
     bent[:, 1] += bend * v[:, 0] ** 2
@@ -158,7 +160,8 @@ def main(argv: list[str] | None = None) -> None:
         server.wait(timeout=30)
 
     base = results["GET /healthz (baseline)"]["p50"]
-    print(f"embedded service on loopback, {args.concurrency} concurrent clients, "
+    print(f"embedded service on loopback, frames of a 6,146-vertex mesh, "
+          f"{args.concurrency} concurrent clients, "
           f"while sequence {busy[:8]} trained (status {after['status']}, "
           f"steps {step_before} → {after['progress'].get('step')} from before the {load_s:.0f} s of load to 6 s after it)\n")
     print("| requests | done | failed | req/s | p50 (ms) | p99 (ms) | p50 × healthz p50 |")

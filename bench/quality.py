@@ -1,14 +1,21 @@
 """Quality benchmark on the motion-capture human (``../shared/data/human-13k``).
 
-    python -m bench.quality --data ../shared/data/human-13k [--scenarios pair,sequence,large]
-                            [--budget 120] [--fraction 0.1] [--resolution 128]
-                            [--correspondences truth|estimated|both]
+    python -m bench.quality --data ../shared/data/human-13k
+        [--scenarios pair,sequence,large,non_isometric,partial,topology,scans]
+        [--budget 120] [--fraction 0.1] [--resolution 128]
+        [--correspondences truth|estimated|both] [--pictures bench/out]
 
-For each scenario it trains one model with the ground-truth correspondences subsampled to
-``--fraction`` and prints a markdown table of CD (×10⁴), HD (×10²), SAσ (×10) and vertex RMSE
-(cm) for our advected mesh, our implicit mesh and the baselines measured in the same run:
-linear interpolation of all corresponding vertices, and the nearest keyframe (no motion).
-CD/HD/SAσ follow ``core.metrics``; units are metres.
+For each scenario it trains one model, with the ground-truth correspondences subsampled to
+``--fraction`` or with estimated ones, and prints markdown tables: CD (×10⁴), HD (×10²),
+SAσ (×10) and vertex RMSE (cm) at the captured in-betweens (pair, sequence) for our advected
+mesh, our implicit mesh and the baselines measured in the same run (linear interpolation of
+all corresponding vertices where the keyframes share a vertex order; the nearest keyframe);
+then, for every scenario, where the source ends up: P-RMSE (cm) of source points carried to
+the last keyframe against their true positions, and CD/HD of the carried source mesh against
+the last keyframe. ``scans`` is the paper's S/R setting: train on the meshes of keys 0→1,
+then carry the depth scan of key 0 (never trained on) with V and score it against its true
+positions at key 1. Definitions in docs/metrics.md; units are metres. With ``--pictures`` a
+PNG per scenario shows frames side by side, coloured by error.
 """
 
 from __future__ import annotations
@@ -23,57 +30,102 @@ import numpy as np
 import trimesh
 
 from core.config import TrainConfig
-from core.frames import frame_at
-from core.keyframes import Keyframe, Sequence, same_order_correspondence, subsample_correspondence
+from core.frames import deform, frame_at
+from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
+                            subsample_correspondence)
 from core.metrics import mesh_chamfer_hausdorff, rmse, surface_area, surface_area_std
 from core.train import train
+
+ALL = "pair,sequence,large,non_isometric,partial,topology,scans"
 
 
 @dataclass
 class Scenario:
     name: str
     keyframes: list[np.ndarray]            # vertex arrays
-    faces: np.ndarray
+    faces: list[np.ndarray]                # one per keyframe
     key_times: np.ndarray
+    truth: list[PairCorrespondence]        # dense ground truth for each consecutive pair
     gt_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     gt_verts: list[np.ndarray] = field(default_factory=list)
+    # S/R: points on keyframe 0 (not trained on) and their true positions at the last one.
+    probe_points: np.ndarray | None = None
+    probe_truth: np.ndarray | None = None
+
+    @property
+    def same_topology(self) -> bool:
+        return all(len(v) == len(self.keyframes[0]) for v in self.keyframes) and \
+            all(np.array_equal(f, self.faces[0]) for f in self.faces)
+
+
+def _mesh(path: Path) -> trimesh.Trimesh:
+    return trimesh.load(path, process=False)
+
+
+def _identity(n: int) -> PairCorrespondence:
+    idx = np.arange(n)
+    return PairCorrespondence(idx, idx)
+
+
+def _two(name: str, src: trimesh.Trimesh, tgt: trimesh.Trimesh,
+         truth: PairCorrespondence | None = None) -> Scenario:
+    return Scenario(name, [np.asarray(src.vertices), np.asarray(tgt.vertices)],
+                    [np.asarray(src.faces), np.asarray(tgt.faces)], np.array([0.0, 1.0]),
+                    [truth or _identity(len(src.vertices))])
 
 
 def load(data: Path, name: str) -> Scenario:
-    faces = np.load(data / "faces.npy")
-    if name in ("pair", "sequence"):
+    if name in ("pair", "sequence", "scans"):
         a = data / "a_motion"
+        faces = np.load(data / "faces.npy")
         verts = np.load(a / "verts_mocap.npy")
         times = np.load(a / "times_s.npy")
         is_key = np.load(a / "is_key.npy")
         keys = np.nonzero(is_key)[0]
-        if name == "pair":
+        if name != "sequence":
             keys = keys[:2]
-        lo, hi = keys[0], keys[-1]
-        inner = [i for i in range(lo, hi + 1) if not is_key[i]]
-        return Scenario(name, [verts[k] for k in keys], faces, times[keys], times[inner],
-                        [verts[i] for i in inner])
+        inner = [i for i in range(keys[0], keys[-1] + 1) if not is_key[i]]
+        sc = Scenario(name, [verts[k] for k in keys], [faces] * len(keys), times[keys],
+                      [_identity(verts.shape[1])] * (len(keys) - 1),
+                      times[inner], [verts[i] for i in inner])
+        if name == "scans":
+            scan = data / "f_scans"
+            g = np.load(scan / "key_00_scan_gt.npz")
+            tri = verts[keys[1]][faces[g["face_id"]]]             # (n, 3, 3) at key 1
+            sc.probe_points = np.asarray(_mesh(scan / "key_00_scan.ply").vertices)
+            sc.probe_truth = np.einsum("nk,nkc->nc", g["bary"], tri)
+            sc.gt_times, sc.gt_verts = np.zeros(0), []
+        return sc
     if name == "large":
         b = data / "b_large_deform"
-        src = trimesh.load(b / "src.ply", process=False)
-        tgt = trimesh.load(b / "tgt.ply", process=False)
-        return Scenario(name, [np.asarray(src.vertices), np.asarray(tgt.vertices)], faces,
-                        np.array([0.0, 1.0]))
-    raise SystemExit(f"unknown scenario {name!r}")
+        return _two(name, _mesh(b / "src.ply"), _mesh(b / "tgt.ply"))
+    if name == "non_isometric":
+        c = data / "c_non_isometric"
+        return _two(name, _mesh(c / "src.ply"), _mesh(c / "tgt.ply"))
+    if name == "partial":
+        d = data / "d_partial"
+        idx = np.load(d / "tgt_partial_to_full.npy")
+        return _two(name, _mesh(d / "src_full.ply"), _mesh(d / "tgt_partial.ply"),
+                    PairCorrespondence(idx, np.arange(len(idx))))
+    if name == "topology":
+        e = data / "e_topology"
+        return _two(name, _mesh(e / "src.ply"), _mesh(e / "tgt.ply"))
+    raise SystemExit(f"unknown scenario {name!r} (choose from {ALL})")
 
 
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
-        estimated: bool = False) -> dict:
+        estimated: bool = False, pictures: Path | None = None) -> dict:
     rng = np.random.default_rng(seed)
-    kfs = [Keyframe(v, sc.faces) for v in sc.keyframes]
-    if estimated:  # none given: the engine estimates them (core.correspondence)
-        corr = [None] * (len(kfs) - 1)
-    else:
-        corr = [subsample_correspondence(same_order_correspondence(a, b), fraction, rng)
-                for a, b in zip(kfs[:-1], kfs[1:])]
+    kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
+    corr = [None] * (len(kfs) - 1) if estimated else \
+        [subsample_correspondence(t, fraction, rng) for t in sc.truth]
+    name = sc.name + (" (estimated corr.)" if estimated else "")
     cfg = TrainConfig(budget_s=budget * (len(kfs) - 1), steps=100000, seed=seed)
     t0 = time.perf_counter()
-    result = train(Sequence(kfs, sc.key_times, corr), cfg)
+    try:
+        result = train(Sequence(kfs, sc.key_times, corr), cfg)
+    except InvalidInput as exc:  # an estimate the matcher refused to trust
+        return {"scenario": name, "refused": str(exc)}
     train_s = time.perf_counter() - t0
     model = result.model
 
@@ -82,39 +134,33 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
     def add(method: str, key: str, value: float) -> None:
         rows.setdefault(method, {}).setdefault(key, []).append(value)
 
-    # Evaluate at the captured in-betweens, plus the keyframes for SAσ.
     eval_times = list(sc.gt_times)
-    area_times = sorted(set(eval_times) | set(sc.key_times.tolist())) if len(eval_times) else \
+    area_times = sorted(set(eval_times) | set(sc.key_times.tolist())) if eval_times else \
         list(np.linspace(sc.key_times[0], sc.key_times[-1], 6))
-    frame_s: list[float] = []
     for t in area_times:
         p = int(np.clip(np.searchsorted(sc.key_times, t, side="right") - 1, 0, len(kfs) - 2))
         a = (t - sc.key_times[p]) / (sc.key_times[p + 1] - sc.key_times[p])
-        lerp = (1 - a) * sc.keyframes[p] + a * sc.keyframes[p + 1]
-        nearest = sc.keyframes[p] if a < 0.5 else sc.keyframes[p + 1]
-        t1 = time.perf_counter()
+        near = p if a < 0.5 else p + 1
         adv = frame_at(model, t, "advected")
         imp = frame_at(model, t, "mesh", resolution=resolution)
-        frame_s.append(time.perf_counter() - t1)
-        add("ours (advected)", "area", surface_area(adv.vertices, adv.faces))
-        add("ours (implicit)", "area", surface_area(imp.vertices, imp.faces))
-        add("linear interpolation", "area", surface_area(lerp, sc.faces))
-        add("nearest keyframe", "area", surface_area(nearest, sc.faces))
+        candidates = [("ours (advected)", adv.vertices, adv.faces),
+                      ("ours (implicit)", imp.vertices, imp.faces),
+                      ("nearest keyframe", sc.keyframes[near], sc.faces[near])]
+        if sc.same_topology:
+            lerp = (1 - a) * sc.keyframes[p] + a * sc.keyframes[p + 1]
+            candidates.insert(2, ("linear interpolation", lerp, sc.faces[0]))
+        for method, v, f in candidates:
+            add(method, "area", surface_area(v, f))
         if t in eval_times:
             gt = sc.gt_verts[eval_times.index(t)]
-            add("ground truth", "area", surface_area(gt, sc.faces))
-            for method, v, f in (("ours (advected)", adv.vertices, adv.faces),
-                                 ("ours (implicit)", imp.vertices, imp.faces),
-                                 ("linear interpolation", lerp, sc.faces),
-                                 ("nearest keyframe", nearest, sc.faces)):
-                cd, hd = mesh_chamfer_hausdorff(v, f, gt, sc.faces)
+            add("ground truth", "area", surface_area(gt, sc.faces[0]))
+            for method, v, f in candidates:
+                cd, hd = mesh_chamfer_hausdorff(v, f, gt, sc.faces[0])
                 add(method, "cd", cd)
                 add(method, "hd", hd)
                 if method != "ours (implicit)":
                     add(method, "rmse", rmse(v, gt))
-    # Target reached: every source vertex advected to the last keyframe.
-    end = frame_at(model, float(sc.key_times[-1]), "advected", source_keyframe=0)
-    reach = rmse(end.vertices, sc.keyframes[-1])
+    end = _where_the_source_ends(sc, model)
     summary = {}
     for method, vals in rows.items():
         summary[method] = {
@@ -123,10 +169,32 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             "SAsigma x10": 10 * surface_area_std(vals["area"]),
             "RMSE cm": 100 * float(np.mean(vals["rmse"])) if "rmse" in vals else None,
         }
-    name = sc.name + (" (estimated corr.)" if estimated else "")
-    return {"scenario": name, "train_s": train_s, "steps": result.steps,
-            "target_rmse_cm": 100 * reach, "frame_s": float(np.mean(frame_s)),
-            "methods": summary}
+    out = {"scenario": name, "train_s": train_s, "steps": result.steps, "methods": summary,
+           **end}
+    if pictures is not None:
+        from bench.pictures import scenario_picture
+        out["picture"] = str(scenario_picture(sc, model, pictures / f"{sc.name}"
+                                              f"{'-estimated' if estimated else ''}.png"))
+    return out
+
+
+def _where_the_source_ends(sc: Scenario, model) -> dict:
+    """P-RMSE of the carried source (or scan) and CD/HD of the carried mesh at the end."""
+    t_end = float(sc.key_times[-1])
+    moved = frame_at(model, t_end, "advected", source_keyframe=0)
+    last = sc.keyframes[-1]
+    if len(sc.truth) == 1:
+        truth = sc.truth[0]
+        p_rmse = rmse(moved.vertices[truth.source], last[truth.target])
+    else:  # a sequence: vertex order is shared by construction of the data
+        p_rmse = rmse(moved.vertices, last)
+    cd, hd = mesh_chamfer_hausdorff(moved.vertices, moved.faces, last, sc.faces[-1])
+    out = {"p_rmse_cm": 100 * p_rmse, "end_cd_x1e4": 1e4 * cd, "end_hd_x1e2": 1e2 * hd}
+    if sc.probe_points is not None:
+        carried = deform(model, sc.probe_points, 0, t_end)
+        out["scan_p_rmse_cm"] = 100 * rmse(carried, sc.probe_truth)
+        out["scan_still_p_rmse_cm"] = 100 * rmse(sc.probe_points, sc.probe_truth)
+    return out
 
 
 def table(results: list[dict]) -> str:
@@ -134,15 +202,24 @@ def table(results: list[dict]) -> str:
            "|---|---|---|---|---|---|"]
     fmt = lambda x: "—" if x is None else f"{x:.3f}"  # noqa: E731
     for r in results:
+        if "refused" in r:
+            out.append(f"| {r['scenario']} | refused | {r['refused']} | | | |")
+            continue
         for method, m in r["methods"].items():
             out.append(f"| {r['scenario']} | {method} | {fmt(m['CD x1e4'])} | "
                        f"{fmt(m['HD x1e2'])} | {fmt(m['SAsigma x10'])} | {fmt(m['RMSE cm'])} |")
     out.append("")
-    out.append("| scenario | train (s) | steps | RMSE at last keyframe, all source vertices (cm) |")
-    out.append("|---|---|---|---|")
+    out.append("| scenario | train (s) | steps | source carried to the end: P-RMSE (cm) "
+               "| CD ×10⁴ | HD ×10² | scan carried (S/R): P-RMSE (cm), not moved |")
+    out.append("|---|---|---|---|---|---|---|")
     for r in results:
+        if "refused" in r:
+            continue
+        scan = (f"{r['scan_p_rmse_cm']:.2f}, {r['scan_still_p_rmse_cm']:.2f}"
+                if "scan_p_rmse_cm" in r else "—")
         out.append(f"| {r['scenario']} | {r['train_s']:.1f} | {r['steps']} | "
-                   f"{r['target_rmse_cm']:.2f} |")
+                   f"{r['p_rmse_cm']:.2f} | {r['end_cd_x1e4']:.2f} | {r['end_hd_x1e2']:.2f} "
+                   f"| {scan} |")
     return "\n".join(out)
 
 
@@ -158,6 +235,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="train on --fraction of the true matches, on estimated ones, or both")
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pictures", type=Path, help="write a PNG per scenario into this folder")
     ap.add_argument("--json", type=Path, help="also write the raw results here")
     args = ap.parse_args(argv)
     if not args.data.exists():
@@ -167,7 +245,7 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.scenarios.split(","):
         for estimated in modes:
             r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
-                    args.seed, estimated)
+                    args.seed, estimated, args.pictures)
             results.append(r)
             print(table([r]), flush=True)
     print("\n" + table(results))

@@ -37,7 +37,7 @@ class SpectralOptions:
     k_screen: int = 40              # ZoomOut size while candidates are compared
     screen_points: int = 1500       # source points used while candidates are compared
     extrinsic_weight: float = 0.1   # weight of aligned positions beside the descriptors
-    max_points: int = 6000          # larger inputs are decimated / subsampled to this size
+    sizes: tuple[int, ...] = (6000, 4000)  # working sizes: inputs decimated / subsampled
     odd_threshold: float = 0.03     # descriptor energy below this marks an eigenfunction odd
     cycle_tolerance: float = 0.03   # × diameter: source→target→source may land this far
     descriptor_quantile: float = 0.95  # matches above this descriptor distance are dropped
@@ -55,10 +55,39 @@ class SpectralMatch:
 
 def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                    options: SpectralOptions = SpectralOptions()) -> SpectralMatch:
+    """Match at each working size in ``options.sizes`` and keep the map that tears least.
+
+    A map that swaps two limbs can be consistent in every local test (a leg onto a leg keeps
+    handedness and passes the cycle test) but it tears the surface where the limbs join: close
+    source points land far apart. Which working size avoids such a swap varies from pair to
+    pair (measured on the 13k-vertex body: 99% right when matched at 4,000 points, 79% at
+    6,000), so each size is tried and the one with the fewest tears wins.
+    """
+    n = max(len(source.vertices), len(target.vertices))
+    sizes = sorted({min(size, n) for size in options.sizes})
+    best = None
+    for size in sizes:
+        match, tear = _match_at(source, target, seed, options, size)
+        if best is None or tear < best[1]:
+            best = (match, tear)
+    match = best[0]
+    kept, total = len(match.correspondence), len(match.source_rows)
+    if kept < max(4, options.min_kept_share * total):
+        # Measured: below this share the kept matches are mostly wrong (bare point clouds,
+        # partial scans), and wrong matches drag the velocity field; better to say so.
+        raise InvalidInput(
+            f"could not estimate reliable correspondences: only {kept} of {total} matches "
+            f"passed the consistency checks; give some matches for this pair, or "
+            f"\"same_order\" if the keyframes share a vertex order")
+    return match
+
+
+def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
+              size: int) -> tuple[SpectralMatch, float]:
     clock = {"start": time.perf_counter()}
     rng = np.random.default_rng(seed)
-    src_kf, s_rows = _matching_input(source, options.max_points, rng)
-    tgt_kf, t_rows = _matching_input(target, options.max_points, rng)
+    src_kf, s_rows = _matching_input(source, size, rng)
+    tgt_kf, t_rows = _matching_input(target, size, rng)
     src = build_surface(src_kf, options.n_eigen, "source")
     tgt = build_surface(tgt_kf, options.n_eigen, "target")
     clock["basis"] = time.perf_counter()
@@ -95,13 +124,9 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     oriented = local_orientation(src, tgt, p) > 0
     keep = oriented & (cycle < options.cycle_tolerance) & \
         (desc <= np.quantile(desc, options.descriptor_quantile))
-    if keep.sum() < max(4, options.min_kept_share * len(keep)):
-        # Measured: below this share the kept matches are mostly wrong (bare point clouds,
-        # partial scans), and wrong matches drag the velocity field; better to say so.
-        raise InvalidInput(
-            f"could not estimate reliable correspondences: only {int(keep.sum())} of "
-            f"{len(keep)} matches passed the consistency checks; give some matches for this "
-            f"pair, or \"same_order\" if the keyframes share a vertex order")
+    if keep.sum() < 4:
+        return SpectralMatch(PairCorrespondence(np.zeros(0, np.int64), np.zeros(0, np.int64)),
+                             t_rows[p], s_rows, handedness, {}), np.inf
     conf = np.exp(-((cycle / options.cycle_tolerance) ** 2)) * \
         np.exp(-((desc / (np.median(desc) + 1e-12)) ** 2) / 8.0)
     # Decimation can put two matched points on one input vertex: keep the surer match.
@@ -111,7 +136,15 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     corr = PairCorrespondence(src_idx[first], tgt_idx[first], conf[first])
     names = list(clock)
     seconds = {b: clock[b] - clock[a] for a, b in zip(names, names[1:])}
-    return SpectralMatch(corr, t_rows[p], s_rows, handedness, seconds)
+    return SpectralMatch(corr, t_rows[p], s_rows, handedness, seconds), _tear(src, tgt, p)
+
+
+def _tear(src: Surface, tgt: Surface, p: np.ndarray, neighbours: int = 8,
+          gap: float = 0.1) -> float:
+    """Share of neighbouring source points whose images are more than ``gap`` diameters apart."""
+    nb = src.neighbours[:, :neighbours]
+    jump = np.linalg.norm(tgt.points[p[nb]] - tgt.points[p][:, None, :], axis=2)
+    return float(np.mean(jump > gap * tgt.diameter))
 
 
 def _descriptor_map(src: Surface, tgt: Surface, d_src: np.ndarray, d_tgt: np.ndarray,
@@ -164,6 +197,7 @@ def _matching_input(kf: Keyframe, limit: int,
         normals = None if kf.normals is None else kf.normals[rows]
         return Keyframe(kf.vertices[rows], None, normals), rows
     mesh = trimesh.Trimesh(kf.vertices, kf.faces, process=False)
-    coarse = mesh.simplify_quadric_decimation(face_count=2 * limit)
+    faces = min(2 * limit, len(kf.faces) - 1)  # a closed mesh has about twice as many faces
+    coarse = mesh.simplify_quadric_decimation(face_count=faces)
     rows = cKDTree(kf.vertices).query(coarse.vertices)[1]
     return Keyframe(np.asarray(coarse.vertices), np.asarray(coarse.faces)), rows

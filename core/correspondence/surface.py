@@ -114,6 +114,8 @@ def _mesh_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     # Winding may be inward throughout; a negative enclosed volume says so.
     if np.einsum("ij,ij->", v[f[:, 0]], fn) < 0:
         n = -n
+    # A vertex no face uses has no normal; any unit vector keeps the local tests finite.
+    n[np.linalg.norm(n, axis=1) == 0] = (0.0, 0.0, 1.0)
     return _unit(n)
 
 
