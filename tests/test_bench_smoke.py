@@ -32,7 +32,8 @@ def test_correspondence_benchmark_runs(shared_data, capsys):
     assert "| a01 | mesh |" in capsys.readouterr().out
 
 
-def test_quality_benchmark_runs(shared_data, capsys):
+def test_quality_benchmark_runs_and_draws_its_picture(shared_data, capsys, tmp_path):
     quality.main(["--data", str(shared_data / "human-5k"), "--scenarios", "pair",
-                  "--budget", "2", "--resolution", "32"])
+                  "--budget", "2", "--resolution", "32", "--pictures", str(tmp_path)])
     assert "ours (advected)" in capsys.readouterr().out
+    assert (tmp_path / "pair.png").stat().st_size > 10_000

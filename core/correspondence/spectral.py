@@ -38,6 +38,7 @@ class SpectralOptions:
     screen_points: int = 1500       # source points used while candidates are compared
     extrinsic_weight: float = 0.1   # weight of aligned positions beside the descriptors
     sizes: tuple[int, ...] = (6000, 4000)  # working sizes: inputs decimated / subsampled
+    tear_margin: float = 0.6        # a later size must tear less than this × the best so far
     odd_threshold: float = 0.03     # descriptor energy below this marks an eigenfunction odd
     cycle_tolerance: float = 0.03   # × diameter: source→target→source may land this far
     descriptor_quantile: float = 0.95  # matches above this descriptor distance are dropped
@@ -61,14 +62,22 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     handedness and passes the cycle test) but it tears the surface where the limbs join: close
     source points land far apart. Which working size avoids such a swap varies from pair to
     pair (measured on the 13k-vertex body: 99% right when matched at 4,000 points, 79% at
-    6,000), so each size is tried and the one with the fewest tears wins.
+    6,000), so each size is tried, and a later one replaces the first only if it tears
+    clearly less.
     """
     n = max(len(source.vertices), len(target.vertices))
-    sizes = sorted({min(size, n) for size in options.sizes})
+    sizes = list(dict.fromkeys(min(size, n) for size in options.sizes))
+    # Tears are counted on the input points, the same for every working size.
+    src_pts = np.asarray(source.vertices, np.float64)
+    tgt_pts = np.asarray(target.vertices, np.float64)
+    neighbours = cKDTree(src_pts).query(src_pts, 9)[1][:, 1:]
+    diameter = float(np.linalg.norm(tgt_pts.max(0) - tgt_pts.min(0)))
     best = None
     for size in sizes:
-        match, tear = _match_at(source, target, seed, options, size)
-        if best is None or tear < best[1]:
+        match = _match_at(source, target, seed, options, size)
+        tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
+        # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
+        if best is None or tear < options.tear_margin * best[1]:
             best = (match, tear)
     match = best[0]
     kept, total = len(match.correspondence), len(match.source_rows)
@@ -83,7 +92,7 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
 
 
 def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
-              size: int) -> tuple[SpectralMatch, float]:
+              size: int) -> SpectralMatch:
     clock = {"start": time.perf_counter()}
     rng = np.random.default_rng(seed)
     src_kf, s_rows = _matching_input(source, size, rng)
@@ -126,7 +135,7 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
         (desc <= np.quantile(desc, options.descriptor_quantile))
     if keep.sum() < 4:
         return SpectralMatch(PairCorrespondence(np.zeros(0, np.int64), np.zeros(0, np.int64)),
-                             t_rows[p], s_rows, handedness, {}), np.inf
+                             t_rows[p], s_rows, handedness, {})
     conf = np.exp(-((cycle / options.cycle_tolerance) ** 2)) * \
         np.exp(-((desc / (np.median(desc) + 1e-12)) ** 2) / 8.0)
     # Decimation can put two matched points on one input vertex: keep the surer match.
@@ -136,15 +145,19 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
     corr = PairCorrespondence(src_idx[first], tgt_idx[first], conf[first])
     names = list(clock)
     seconds = {b: clock[b] - clock[a] for a, b in zip(names, names[1:])}
-    return SpectralMatch(corr, t_rows[p], s_rows, handedness, seconds), _tear(src, tgt, p)
+    return SpectralMatch(corr, t_rows[p], s_rows, handedness, seconds)
 
 
-def _tear(src: Surface, tgt: Surface, p: np.ndarray, neighbours: int = 8,
-          gap: float = 0.1) -> float:
-    """Share of neighbouring source points whose images are more than ``gap`` diameters apart."""
-    nb = src.neighbours[:, :neighbours]
-    jump = np.linalg.norm(tgt.points[p[nb]] - tgt.points[p][:, None, :], axis=2)
-    return float(np.mean(jump > gap * tgt.diameter))
+def _tear(match: SpectralMatch, src_pts: np.ndarray, tgt_pts: np.ndarray,
+          neighbours: np.ndarray, diameter: float, gap: float = 0.1) -> float:
+    """Share of neighbouring input points whose images land more than ``gap`` diameters apart."""
+    if len(match.correspondence) == 0:
+        return np.inf
+    rows = match.source_rows
+    nearest = cKDTree(src_pts[rows]).query(src_pts)[1]  # each input point's working point
+    image = tgt_pts[match.dense[nearest]]
+    jump = np.linalg.norm(image[neighbours] - image[:, None, :], axis=2)
+    return float(np.mean(jump > gap * diameter))
 
 
 def _descriptor_map(src: Surface, tgt: Surface, d_src: np.ndarray, d_tgt: np.ndarray,
