@@ -113,8 +113,8 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
     best = None
     candidates = [(p0, k, sign) for p0 in first_maps for k in options.k_starts
                   for sign in (False, True)]
-    for (rows, p0), k, flipped in candidates:
-        c0 = nearest_orthogonal(map_to_functional(src, tgt, p0, k, src_rows=rows))
+    for p0, k, flipped in candidates:
+        c0 = nearest_orthogonal(map_to_functional(src, tgt, p0, k))
         if flipped:
             c0 = flip[:k, None] * c0
         _, p_screen = zoomout(src, tgt, c0, options.k_screen, src_rows=screen)
@@ -161,26 +161,19 @@ def _tear(match: SpectralMatch, src_pts: np.ndarray, tgt_pts: np.ndarray,
 
 
 def _descriptor_map(src: Surface, tgt: Surface, d_src: np.ndarray, d_tgt: np.ndarray,
-                    moved: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray]:
-    """Mutual nearest neighbours in descriptor space: (source rows, their targets).
+                    moved: np.ndarray, weight: float) -> np.ndarray:
+    """Nearest neighbours in descriptor space, with rigidly aligned positions as a tie-break.
 
     ``moved`` are the source points after the flip-protected rigid alignment; with a
     ``weight`` they join the descriptors as a tie-break between a point and its mirror
-    partner, which intrinsic descriptors cannot tell apart. Only mutual neighbours are kept:
-    on fine meshes many points (fingers, face) have look-alikes, and those one-sided matches
-    would pull the first functional map off.
+    partner, which intrinsic descriptors cannot tell apart. (Keeping only mutual neighbours
+    was tried: 96.8% instead of 99.8% right on pair a, so every point votes.)
     """
     def features(desc: np.ndarray, pos: np.ndarray) -> np.ndarray:
         desc = desc / np.sqrt(np.mean(np.sum(desc**2, axis=1)))
         return np.hstack([desc, weight * pos / tgt.diameter])
 
-    f_src, f_tgt = features(d_src, moved), features(d_tgt, tgt.points)
-    fwd = cKDTree(f_tgt).query(f_src, workers=-1)[1]
-    back = cKDTree(f_src).query(f_tgt[fwd], workers=-1)[1]
-    rows = np.flatnonzero(back == np.arange(len(f_src)))
-    if len(rows) < 4 * src.evecs.shape[1]:  # too few mutual ones: keep them all
-        rows = np.arange(len(f_src))
-    return rows, fwd[rows]
+    return cKDTree(features(d_tgt, tgt.points)).query(features(d_src, moved), workers=-1)[1]
 
 
 def _odd_signs(src: Surface, desc: np.ndarray, k: int, threshold: float) -> np.ndarray:
