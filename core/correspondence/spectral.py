@@ -61,9 +61,9 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     A map that swaps two limbs can be consistent in every local test (a leg onto a leg keeps
     handedness and passes the cycle test) but it tears the surface where the limbs join: close
     source points land far apart. Which working size avoids such a swap varies from pair to
-    pair (measured on the 13k-vertex body: 99% right when matched at 4,000 points, 79% at
-    6,000), so each size is tried, and a later one replaces the first only if it tears
-    clearly less.
+    pair (seen on the 13k-vertex body with an earlier first map: 99% right when matched at
+    4,000 points, 79% at 6,000, tear shares 0.0013 and 0.0027), so each size is tried, and a
+    later one replaces the first only if it tears clearly less.
     """
     n = max(len(source.vertices), len(target.vertices))
     sizes = list(dict.fromkeys(min(size, n) for size in options.sizes))
