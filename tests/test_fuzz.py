@@ -30,7 +30,7 @@ def test_a_thousand_generated_requests_get_documented_answers_and_no_server_erro
              "--checks", "not_a_server_error,status_code_conformance,"
                          "content_type_conformance,response_schema_conformance",
              "--no-color"],
-            capture_output=True, text=True, timeout=900)
+            capture_output=True, text=True, timeout=900, cwd=tmp_path)  # its cache stays there
     finally:
         svc.stop()
     summary = re.search(r"(\d+) generated, (\d+) passed", run.stdout)
