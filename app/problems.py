@@ -50,8 +50,9 @@ def document(app: FastAPI) -> None:
     """Make the OpenAPI document say what the handlers below really send.
 
     FastAPI documents its validation errors as application/json ``HTTPValidationError``,
-    and a response ``model`` under application/json; ours are all problem+json. Multipart routes can also answer 400 (a body that is not valid
-    multipart at all, refused by the parser before validation).
+    and a response ``model`` under application/json; ours are all problem+json. Multipart
+    routes can also answer 400 (a body that is not valid multipart at all, refused by the
+    parser before validation).
     """
     def openapi() -> dict:
         if app.openapi_schema:

@@ -15,7 +15,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,7 +50,6 @@ class SpectralMatch:
     dense: np.ndarray             # target index for every source point in ``source_rows``
     source_rows: np.ndarray       # the source points matched (all, or a subset of a cloud)
     handedness: float             # share of coarse neighbourhoods whose orientation is kept
-    seconds: dict[str, float]
 
 
 def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
@@ -93,13 +91,11 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
 
 def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
               size: int) -> SpectralMatch:
-    clock = {"start": time.perf_counter()}
     rng = np.random.default_rng(seed)
     src_kf, s_rows = _matching_input(source, size, rng)
     tgt_kf, t_rows = _matching_input(target, size, rng)
     src = build_surface(src_kf, options.n_eigen, "source")
     tgt = build_surface(tgt_kf, options.n_eigen, "target")
-    clock["basis"] = time.perf_counter()
     d_src = wave_kernel_signature(src.evals, src.evecs)
     d_tgt = wave_kernel_signature(tgt.evals, tgt.evecs)
     r, t = rigid_alignment(src.points, tgt.points, seed=seed)
@@ -121,12 +117,10 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
         score = coarse_orientation(src, tgt, p_screen, screen)
         if best is None or score > best[0]:
             best = (score, c0)
-    clock["screen"] = time.perf_counter()
     handedness, c0 = best
     c, p = zoomout(src, tgt, c0, options.n_eigen)
     # The reverse map, for the cycle test, starts from the transpose (C is near-orthogonal).
     _, q = zoomout(tgt, src, c[:24, :24].T.copy(), options.n_eigen)
-    clock["refine"] = time.perf_counter()
 
     cycle = np.linalg.norm(src.points - src.points[q[p]], axis=1) / src.diameter
     desc = np.linalg.norm(d_src - d_tgt[p], axis=1)
@@ -135,7 +129,7 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
         (desc <= np.quantile(desc, options.descriptor_quantile))
     if keep.sum() < 4:
         return SpectralMatch(PairCorrespondence(np.zeros(0, np.int64), np.zeros(0, np.int64)),
-                             t_rows[p], s_rows, handedness, {})
+                             t_rows[p], s_rows, handedness)
     conf = np.exp(-((cycle / options.cycle_tolerance) ** 2)) * \
         np.exp(-((desc / (np.median(desc) + 1e-12)) ** 2) / 8.0)
     # Decimation can put two matched points on one input vertex: keep the surer match.
@@ -143,9 +137,7 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
     src_idx, tgt_idx, conf = s_rows[keep][order], t_rows[p[keep]][order], conf[keep][order]
     _, first = np.unique(src_idx, return_index=True)
     corr = PairCorrespondence(src_idx[first], tgt_idx[first], conf[first])
-    names = list(clock)
-    seconds = {b: clock[b] - clock[a] for a, b in zip(names, names[1:])}
-    return SpectralMatch(corr, t_rows[p], s_rows, handedness, seconds)
+    return SpectralMatch(corr, t_rows[p], s_rows, handedness)
 
 
 def _tear(match: SpectralMatch, src_pts: np.ndarray, tgt_pts: np.ndarray,
@@ -191,9 +183,9 @@ def _matching_input(kf: Keyframe, limit: int,
     """The keyframe to match on and, per point of it, the index of the input point it is.
 
     Large meshes are decimated (quadric error metric) and large clouds subsampled to about
-    ``limit`` points: the matcher behaves the same at every input resolution (measured: the
-    same body at 13k vertices matched 76% right on all vertices, 100% once decimated to 5k),
-    and it is 2–3× faster.
+    ``limit`` points: the matcher then sees inputs of similar density whatever their
+    resolution (measured on the 13k-vertex body, pair a: 76% right on all vertices, 99.9%
+    once decimated to 6,000), and it is 2–3× faster.
     """
     n = len(kf.vertices)
     if n <= limit:

@@ -39,7 +39,6 @@ class Surface:
     evals: np.ndarray         # (k,) ascending, first ≈ 0
     evecs: np.ndarray         # (n, k) M-orthonormal
     neighbours: np.ndarray    # (n, NEIGHBOURS) index of nearby points (for local checks)
-    scale: float              # original length per unit-area length
     diameter: float           # in unit-area coordinates (bounding-box diagonal)
 
 
@@ -62,8 +61,7 @@ def build_surface(kf: Keyframe, n_eigen: int, name: str) -> Surface:
     area = float(mass.sum())
     if not area > 0:
         raise InvalidInput(f"{name}: the surface has no area")
-    scale = np.sqrt(area)
-    pts = (v - (mass[:, None] * v).sum(0) / area) / scale
+    pts = (v - (mass[:, None] * v).sum(0) / area) / np.sqrt(area)
     mass = mass / area
     n_comp, _ = connected_components(lap, directed=False)
     if n_comp > 1:
@@ -75,7 +73,7 @@ def build_surface(kf: Keyframe, n_eigen: int, name: str) -> Surface:
     evals = evals * area  # eigenvalues of the unit-area surface
     nbrs = cKDTree(pts).query(pts, NEIGHBOURS + 1)[1][:, 1:]
     diameter = float(np.linalg.norm(pts.max(0) - pts.min(0)))
-    return Surface(pts, normals, mass, evals, evecs, nbrs, float(scale), diameter)
+    return Surface(pts, normals, mass, evals, evecs, nbrs, diameter)
 
 
 def _eigen(lap: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
