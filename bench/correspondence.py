@@ -3,13 +3,14 @@
     python -m bench.correspondence --data ../shared/data/human-5k [--cases a01,a04,b,c,d,e]
                                    [--inputs mesh,pc,scan] [--points 400]
 
-For every pair and input kind it runs ``core.correspondence.estimate_correspondence`` and
-prints a markdown table: mean geodesic error / √area and the share of points within 5% of
-the target's diameter, both for the dense map (every source point) and for the matches the
+For every pair and input kind it runs the spectral matcher behind
+``core.correspondence.estimate_correspondence`` (with its reliability gate) and prints a
+markdown table: mean geodesic error / √area and the share of points within 5% of the
+target's diameter, both for the dense map (every source point) and for the matches the
 estimator kept, plus the number kept (or "refused" when too few pass its checks to be
-trusted) and the seconds taken. Geodesics are heat-method
-distances (potpourri3d) on the ground-truth target mesh; a point-cloud or scan point stands
-for the mesh vertex its ground-truth triangle weights most.
+trusted) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
+ground-truth target mesh; a point-cloud or scan point stands for the mesh vertex its
+ground-truth triangle weights most.
 """
 
 from __future__ import annotations
@@ -23,8 +24,7 @@ import numpy as np
 import potpourri3d as pp3d
 import trimesh
 
-from core.correspondence import estimate_correspondence
-from core.correspondence.spectral import SpectralOptions, spectral_match
+from core.correspondence.spectral import require_reliable, spectral_match
 from core.keyframes import InvalidInput, Keyframe
 
 PAIRS = {  # name: (folder, source file, target file)
@@ -123,15 +123,16 @@ def geodesic_errors(case: Case, src_idx: np.ndarray, tgt_idx: np.ndarray,
 
 
 def run_case(case: Case, n_points: int, seed: int) -> dict:
+    # What estimate_correspondence does for inputs of this size, kept apart so that the
+    # dense map can be scored even where the estimate is refused.
     t0 = time.perf_counter()
+    dense = spectral_match(case.source, case.target, seed=seed)
     try:
-        corr = estimate_correspondence(case.source, case.target, seed=seed)
+        require_reliable(dense)
+        corr = dense.correspondence
     except InvalidInput:
         corr = None  # refused as unreliable: scored on the dense map only
     seconds = time.perf_counter() - t0
-    # The dense map is the spectral matcher's (for these sizes it is what made ``corr``).
-    dense = spectral_match(case.source, case.target, seed=seed,
-                           options=SpectralOptions(min_kept_share=0.0))
     mesh = trimesh.Trimesh(case.gt_vertices, case.gt_faces, process=False)
     solver = pp3d.MeshHeatMethodDistanceSolver(case.gt_vertices, case.gt_faces)
     sqrt_area = float(np.sqrt(mesh.area))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from ..keyframes import Keyframe, PairCorrespondence, Sequence
 from .rigid import rigid_correspondence
-from .spectral import SpectralOptions, spectral_match
+from .spectral import SpectralOptions, require_reliable, spectral_match
 
 __all__ = ["estimate_correspondence", "resolve_correspondences", "rigid_correspondence",
            "spectral_match"]
@@ -24,7 +24,9 @@ def estimate_correspondence(source: Keyframe, target: Keyframe, seed: int = 0,
     source, target = source.validated("source"), target.validated("target")
     if min(len(source.vertices), len(target.vertices)) < MIN_SPECTRAL_POINTS:
         return rigid_correspondence(source, target, seed=seed)
-    return spectral_match(source, target, seed=seed, options=options).correspondence
+    match = spectral_match(source, target, seed=seed, options=options)
+    require_reliable(match, options)
+    return match.correspondence
 
 
 def resolve_correspondences(seq: Sequence, seed: int = 0) -> Sequence:

@@ -10,7 +10,7 @@
    handedness (outward normals, see ``orientation``) is refined on all points.
 4. Every match gets a confidence; matches that fail the cycle test (source → target → source
    lands far away), the descriptor test or the local orientation test are dropped. When
-   fewer than ``min_kept_share`` survive, the pair is refused with a message instead.
+   fewer than ``min_kept_share`` survive, ``require_reliable`` refuses the pair with a message.
 """
 
 from __future__ import annotations
@@ -77,16 +77,21 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
         # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
         if best is None or tear < options.tear_margin * best[1]:
             best = (match, tear)
-    match = best[0]
+    return best[0]
+
+
+def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOptions()) -> None:
+    """Refuse a match whose kept share is below ``options.min_kept_share``.
+
+    Measured: below that share the kept matches are mostly wrong (bare point clouds, partial
+    scans), and wrong matches drag the velocity field; better to say so.
+    """
     kept, total = len(match.correspondence), len(match.source_rows)
     if kept < max(4, options.min_kept_share * total):
-        # Measured: below this share the kept matches are mostly wrong (bare point clouds,
-        # partial scans), and wrong matches drag the velocity field; better to say so.
         raise InvalidInput(
             f"could not estimate reliable correspondences: only {kept} of {total} matches "
             f"passed the consistency checks; give some matches for this pair, or "
             f"\"same_order\" if the keyframes share a vertex order")
-    return match
 
 
 def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
