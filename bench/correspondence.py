@@ -174,7 +174,8 @@ def main(argv: list[str] | None = None) -> None:
             if case is None:
                 continue
             r = run_case(case, args.points, args.seed)
-            print(f"| {pair} | {kind} | {r['n']} | {r['dense_err']:.4f} | {100 * r['dense_ok']:.1f}% "
+            print(f"| {pair} | {kind} | {r['n']} | {r['dense_err']:.4f} "
+                  f"| {100 * r['dense_ok']:.1f}% "
                   f"| {r['kept']} | {r['kept_err']:.4f} | {100 * r['kept_ok']:.1f}% "
                   f"| {r['seconds']:.1f} |", flush=True)
 

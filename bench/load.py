@@ -69,6 +69,10 @@ def _wait(c: httpx.Client, sid: str, statuses: set[str], timeout: float) -> dict
     raise SystemExit(f"sequence {sid} did not reach {statuses} in {timeout} s")
 
 
+def _step(c: httpx.Client, sid: str) -> int | None:
+    return c.get(f"/sequences/{sid}").json()["progress"].get("step")
+
+
 def _burst(url: str, paths: list[str], concurrency: int, max_s: float) -> dict:
     """Send every path (stopping at max_s); latency per request, failures counted."""
     deadline = time.perf_counter() + max_s
@@ -132,7 +136,7 @@ def main(argv: list[str] | None = None) -> None:
             busy = _upload(c, 0.5, args.train_s)
             _wait(c, busy, {"training"}, 120)
             deadline = time.time() + 120
-            while (step_before := c.get(f"/sequences/{busy}").json()["progress"].get("step")) is None:
+            while (step_before := _step(c, busy)) is None:
                 if time.time() > deadline:
                     raise SystemExit("the training job made no progress")
                 time.sleep(0.5)
@@ -163,7 +167,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"embedded service on loopback, frames of a 6,146-vertex mesh, "
           f"{args.concurrency} concurrent clients, "
           f"while sequence {busy[:8]} trained (status {after['status']}, "
-          f"steps {step_before} → {after['progress'].get('step')} from before the {load_s:.0f} s of load to 6 s after it)\n")
+          f"steps {step_before} → {after['progress'].get('step')} from before the "
+          f"{load_s:.0f} s of load to 6 s after it)\n")
     print("| requests | done | failed | req/s | p50 (ms) | p99 (ms) | p50 × healthz p50 |")
     print("|---|---|---|---|---|---|---|")
     for name, r in results.items():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import json
 import os
 import signal
 import socket
@@ -89,6 +90,14 @@ class Service:
                 time.sleep(0.2)
         raise RuntimeError("API did not start")
 
+    def start(self, worker: bool = True) -> "Service":
+        """Migrate, start the API and (unless told not to) one worker."""
+        self.migrate()
+        self.start_api()
+        if worker:
+            self.start_worker()
+        return self
+
     def start_worker(self) -> None:
         self.worker = subprocess.Popen(
             [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
@@ -116,6 +125,12 @@ class Service:
 
     def client(self, **kw) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=120, **kw)
+
+
+def draft_manifest(budget_s: float) -> str:
+    """A manifest for a quick draft training of a same-vertex-order pair."""
+    return json.dumps({"correspondences": "same_order",
+                       "options": {"preset": "draft", "budget_s": budget_s}})
 
 
 def sphere_files(shift: float = 0.3, subdivisions: int = 2) -> list[tuple[str, bytes]]:

@@ -13,12 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from service_harness import (POSTGRES_URL, REDIS_URL, Service, postgres_available,
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, postgres_available,
                              redis_available, sphere_files, upload, wait_status)
 
 pytestmark = pytest.mark.slow
-MANIFEST = json.dumps({"correspondences": "same_order",
-                       "options": {"preset": "draft", "budget_s": 10}})
+MANIFEST = draft_manifest(10)
 
 
 def _pool_children(pid: int) -> list[int]:
@@ -40,9 +39,7 @@ def _service(tmp_path: Path, backend: str, **settings) -> Service:
 @pytest.mark.parametrize("backend", ["embedded", "redis"])
 def test_repeated_kills_lose_no_job(tmp_path, backend):
     svc = _service(tmp_path, backend, max_attempts=20)
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()
+    svc.start()
     kills = {"pool child": 0, "whole worker": 0}
     try:
         with svc.client() as c:
@@ -81,9 +78,7 @@ def test_repeated_kills_lose_no_job(tmp_path, backend):
 
 def test_poison_job_stops_after_max_attempts(tmp_path):
     svc = _service(tmp_path, "embedded", max_attempts=2)
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()
+    svc.start()
     try:
         with svc.client() as c:
             sid = upload(c, sphere_files(), json.dumps(

@@ -22,9 +22,7 @@ def test_upload_watch_and_view(tmp_path):
     for name, data in sphere_files(shift=0.3, subdivisions=3):
         (tmp_path / name).write_bytes(data)
     svc = Service(tmp_path / "data")
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()
+    svc.start()
     try:
         with sync_playwright() as pw:
             browser = pw.chromium.launch(

@@ -20,9 +20,7 @@ def test_a_thousand_generated_requests_get_documented_answers_and_no_server_erro
     if not st.exists():
         pytest.skip("schemathesis is not installed (pip install -e '.[dev]')")
     svc = Service(tmp_path)
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()  # /readyz answers 503 (documented) until a worker is alive
+    svc.start()  # /readyz answers 503 (documented) until a worker is alive
     time.sleep(8)
     try:
         run = subprocess.run(

@@ -6,17 +6,15 @@ from __future__ import annotations
 import json
 import time
 
-import httpx
 import pytest
 from sqlalchemy import create_engine, inspect
 
-from service_harness import (POSTGRES_URL, REDIS_URL, Service, postgres_available,
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, postgres_available,
                              redis_available, sphere_files, upload, wait_status)
 
 
 def _kill_mid_training(svc: Service) -> dict:
-    manifest = json.dumps({"correspondences": "same_order",
-                           "options": {"preset": "draft", "budget_s": 14}})
+    manifest = draft_manifest(14)
     with svc.client() as c:
         sid = upload(c, sphere_files(), manifest).json()["id"]
         deadline = time.time() + 90
@@ -34,9 +32,7 @@ def _kill_mid_training(svc: Service) -> dict:
 
 
 def _run_kill_scenario(svc: Service) -> dict:
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()
+    svc.start()
     try:
         return _kill_mid_training(svc)
     finally:
@@ -134,11 +130,8 @@ def test_database_outage_gives_503_then_recovers_and_the_job_finishes(tmp_path):
     proxy.start()
     url = f"postgresql+psycopg://postgres@127.0.0.1:{proxy.port}/test"
     svc = Service(tmp_path, url, REDIS_URL)
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()
-    manifest = json.dumps({"correspondences": "same_order",
-                           "options": {"preset": "draft", "budget_s": 12}})
+    svc.start()
+    manifest = draft_manifest(12)
     try:
         with svc.client() as c:
             sid = upload(c, sphere_files(), manifest).json()["id"]
@@ -213,11 +206,8 @@ def test_redis_killed_and_restarted_with_jobs_queued_and_one_running_loses_none(
     broker = _OwnRedis(tmp_path)
     broker.start()
     svc = Service(tmp_path / "svc", POSTGRES_URL, broker.url)
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()
-    manifest = json.dumps({"correspondences": "same_order",
-                           "options": {"preset": "draft", "budget_s": 5}})
+    svc.start()
+    manifest = draft_manifest(5)
     try:
         with svc.client() as c:
             ids = [upload(c, sphere_files(0.2 + 0.05 * i), manifest).json()["id"]

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from service_harness import (POSTGRES_URL, REDIS_URL, Service, npy, postgres_available,
-                             redis_available, sphere_files, upload, wait_status)
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, npy,
+                             postgres_available, redis_available, sphere_files, upload,
+                             wait_status)
 
-TRAIN = json.dumps({"correspondences": "same_order",
-                    "options": {"preset": "draft", "budget_s": 6}})
+TRAIN = draft_manifest(6)
 
 
 def _reset_postgres() -> None:
@@ -38,9 +38,7 @@ def service(request, tmp_path_factory):
         _reset_postgres()
         _reset_redis()
         svc = Service(tmp_path_factory.mktemp("prod"), POSTGRES_URL, REDIS_URL)
-    svc.migrate()
-    svc.start_api()
-    svc.start_worker()
+    svc.start()
     yield svc
     svc.stop()
 

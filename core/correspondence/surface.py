@@ -154,7 +154,8 @@ def _orient(v: np.ndarray, n: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 def _point_operators(v: np.ndarray, normals: np.ndarray,
                      name: str) -> tuple[sp.csr_matrix, np.ndarray]:
-    lap, m = robust_laplacian.point_cloud_laplacian(np.ascontiguousarray(v), n_neighbors=LAPLACIAN_NEIGHBOURS)
+    lap, m = robust_laplacian.point_cloud_laplacian(np.ascontiguousarray(v),
+                                                    n_neighbors=LAPLACIAN_NEIGHBOURS)
     lap = sp.coo_matrix(lap)
     off = lap.row != lap.col
     r, c, w = lap.row[off], lap.col[off], lap.data[off]
