@@ -5,7 +5,7 @@ import pytest
 import trimesh
 
 from core.correspondence import estimate_correspondence, rigid_correspondence, spectral_match
-from core.correspondence.functional_map import map_to_functional, nearest_orthogonal
+from core.correspondence.functional_map import map_to_functional, nearest_orthogonal, nearest_rows
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.surface import build_surface
 from core.keyframes import InvalidInput, Keyframe
@@ -100,6 +100,21 @@ def test_an_orthogonalised_functional_map_of_the_truth_is_the_identity_on_a_copy
     gram = surf.evecs.T @ (surf.mass[:, None] * surf.evecs)
     np.testing.assert_allclose(gram, np.eye(30), atol=1e-6)
     assert abs(surf.evals[0]) < 1e-6 and np.all(np.diff(surf.evals) >= -1e-9)
+
+
+def test_nearest_rows_agrees_with_a_k_d_tree_in_high_dimension():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(3)
+    points = rng.standard_normal((3000, 60))
+    queries = rng.standard_normal((2500, 60))  # more than one block of rows
+    _, truth = cKDTree(points).query(queries)
+    found = nearest_rows(queries, points)
+    # Single precision may swap only near-ties: then both are (almost) equally near.
+    d_found = np.linalg.norm(points[found] - queries, axis=1)
+    d_truth = np.linalg.norm(points[truth] - queries, axis=1)
+    assert np.mean(found == truth) > 0.99
+    np.testing.assert_allclose(d_found, d_truth, rtol=1e-4)
 
 
 def test_point_clouds_get_a_connected_basis_and_outward_normals():

@@ -8,9 +8,11 @@ C (k_s × k_t) pulls target functions back to the source in the two eigenbases,
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .surface import Surface
+
+# Rows of queries compared at once in ``nearest_rows``: 1024 × 6,000 floats is 25 MB.
+_BLOCK = 1024
 
 
 def point_map(src: Surface, tgt: Surface, c: np.ndarray,
@@ -18,7 +20,27 @@ def point_map(src: Surface, tgt: Surface, c: np.ndarray,
     """Nearest neighbour of each row of Φ_s C among the rows of Φ_t (target indices)."""
     ks, kt = c.shape
     emb_s = src.evecs[:, :ks] @ c if src_rows is None else src.evecs[src_rows, :ks] @ c
-    return cKDTree(tgt.evecs[:, :kt]).query(emb_s, workers=-1)[1]
+    return nearest_rows(emb_s, tgt.evecs[:, :kt])
+
+
+def nearest_rows(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Index of the nearest row of ``points`` for every row of ``queries`` (Euclidean).
+
+    Spectral embeddings and descriptors have 16–100 dimensions, where a k-d tree visits
+    nearly every leaf: it took 80% of a matcher run (13.1 of 16.6 s, 5k-vertex pair b). The
+    expansion ‖q‖² − 2 q·p + ‖p‖² turns the search into matrix products instead.
+    """
+    # Single precision halves the time again (10.6 → 6.9 s on pair b). It can swap near-ties,
+    # which are as good a match, but downstream choices may then differ (pair a: 99.8% → 97%
+    # of the dense map within 5%, kept matches 100% → 99.2%).
+    points_t = np.ascontiguousarray(points.T, np.float32)
+    half_sq = 0.5 * np.einsum("ij,ij->j", points_t, points_t)
+    out = np.empty(len(queries), np.int64)
+    for start in range(0, len(queries), _BLOCK):
+        q = np.asarray(queries[start:start + _BLOCK], np.float32)
+        # ‖q‖² is the same along a row, so it does not change the argmin.
+        out[start:start + _BLOCK] = np.argmin(half_sq - q @ points_t, axis=1)
+    return out
 
 
 def map_to_functional(src: Surface, tgt: Surface, p: np.ndarray, k: int,

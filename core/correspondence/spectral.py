@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 
 from ..keyframes import InvalidInput, Keyframe, PairCorrespondence
 from .descriptors import wave_kernel_signature
-from .functional_map import map_to_functional, nearest_orthogonal, zoomout
+from .functional_map import map_to_functional, nearest_orthogonal, nearest_rows, zoomout
 from .orientation import coarse_orientation, local_orientation
 from .rigid import rigid_alignment
 from .surface import Surface, build_surface
@@ -170,7 +170,7 @@ def _descriptor_map(src: Surface, tgt: Surface, d_src: np.ndarray, d_tgt: np.nda
         desc = desc / np.sqrt(np.mean(np.sum(desc**2, axis=1)))
         return np.hstack([desc, weight * pos / tgt.diameter])
 
-    return cKDTree(features(d_tgt, tgt.points)).query(features(d_src, moved), workers=-1)[1]
+    return nearest_rows(features(d_src, moved), features(d_tgt, tgt.points))
 
 
 def _odd_signs(src: Surface, desc: np.ndarray, k: int, threshold: float) -> np.ndarray:
