@@ -1,12 +1,20 @@
-"""Speed benchmark: training steps, frames, memory. Prints markdown tables.
+"""Speed benchmark: training steps, frames, memory, time to quality. Prints markdown tables.
 
     python -m bench.speed [--data ../shared/data/human-13k] [--train-s 30] [--repeats 5]
+                          [--curve 15,30,60,120]
 
 Every time comes with a ratio to a baseline measured in the same run, because shared
 machines are noisy: a training step against one plain forward+backward of φ on the same rows,
 ``points`` against one forward of V on the same points, ``mesh`` against a dense evaluation of
-φ on the same grid (the coarse-to-fine saving) plus marching cubes.
+φ on the same grid (the coarse-to-fine saving) plus marching cubes; a frame from a model just
+read from its stored bytes (cold) against the same frame from a loaded model (warm).
 Without the data directory a synthetic 13k-vertex shape is used.
+
+``--curve`` trains pair S/S (keys 0→1 of ``a_motion``) once per budget and scores each model
+at the captured in-betweens: for the advected and for the implicit mesh, the first budget
+whose Chamfer distance is within 10% of the default configuration's (its 120-s budget,
+trained in the same run) is the time it takes to reach the default quality. It needs the
+data directory; ``--curve ""`` skips it.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ import numpy as np
 import torch
 import trimesh
 
+from core import artifact
 from core.config import TrainConfig
 from core.frames import frame_at
 from core.keyframes import Keyframe, Sequence, same_order_correspondence, subsample_correspondence
@@ -56,6 +65,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--data", type=Path, default=Path("../shared/data/human-13k"))
     ap.add_argument("--train-s", type=float, default=30.0)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--curve", default="15,30,60",
+                    help="training budgets (s) to compare with the default configuration")
+    ap.add_argument("--curve-resolution", type=int, default=64,
+                    help="grid of the implicit meshes scored along the curve")
+    ap.add_argument("--reference-s", type=float, default=TrainConfig().budget_s,
+                    help="the budget the curve is compared with (the default configuration's)")
     args = ap.parse_args(argv)
     configure_torch()
     kfs = keyframes(args.data)
@@ -69,16 +84,32 @@ def main(argv: list[str] | None = None) -> None:
           f"{len(kfs[0].vertices)} vertices per keyframe\n")
 
     # --- training step, per phase, against a plain φ forward+backward on the same rows.
-    rows = []
+    rows, parts = [], {}
     for p, label in ((0.05, "warm-up"), (0.5, "joint"), (0.95, "fine-tune")):
         phase, coupling = phase_at(p, cfg)
+        seen: dict[str, list[float]] = {}
 
         def step():
+            clock = [time.perf_counter()]
+
+            def lap(name: str) -> None:
+                clock.append(time.perf_counter())
+                seen.setdefault(name, []).append(clock[-1] - clock[-2])
             batch = draw_batch(data.pairs, cfg, data.box_lo, data.box_hi, trainer.gen)
+            lap("drawing the batch")
             terms = step_losses(net, batch, cfg, coupling, phase != "finetune")
-            net.zero_grad(set_to_none=True)
-            total_loss(terms, cfg, coupling).backward()
+            loss = total_loss(terms, cfg, coupling)
+            lap("loss terms (forward, with the fields' derivatives)")
+            trainer.opt_phi.zero_grad(set_to_none=True)
+            trainer.opt_v.zero_grad(set_to_none=True)
+            loss.backward()
+            lap("backward pass")
+            trainer.opt_phi.step()
+            if phase != "finetune":
+                trainer.opt_v.step()
+            lap("optimiser steps")
         rows.append((label, timed(step, args.repeats)))
+        parts[label] = {name: float(np.median(t[1:])) for name, t in seen.items()}
     n_rows = cfg.batch_matches + 2 * (cfg.batch_surface + cfg.batch_near) + cfg.batch_box
     x = torch.randn(n_rows * (cfg.flow_steps + 1), 3) * 0.5
     code = net.pair_code(torch.zeros(len(x), dtype=torch.long)).detach()
@@ -92,6 +123,12 @@ def main(argv: list[str] | None = None) -> None:
     for label, t in rows:
         print(f"| {label} | {t:.3f} | {t / base:.1f} |")
     print(f"| (baseline: plain φ, {len(x)} rows) | {base:.4f} | 1.0 |\n")
+    print("| where a joint step spends its time | seconds | share |")
+    print("|---|---|---|")
+    joint = parts["joint"]
+    for name, t in joint.items():
+        print(f"| {name} | {t:.4f} | {t / sum(joint.values()):.0%} |")
+    print()
 
     # --- a budgeted training run: steps reached and peak memory.
     t0 = time.perf_counter()
@@ -127,6 +164,50 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| mesh {res}³, t = 0.25 ({stats.evaluated / dense_pts:.0%} of nodes evaluated) "
               f"| {mesh_t:.3f} | {mesh_t / dense_t:.2f} | dense φ on {stats.resolution} "
               f"({dense_t:.2f} s, est.) |")
+    blob = artifact.dumps(model)
+    for kind, label in (("points", f"points, {len(verts)} pts"), ("mesh", "mesh 128³")):
+        def warm(kind: str = kind) -> object:
+            return frame_at(model, 0.4, kind, resolution=128, source_keyframe=0)
+
+        def cold(kind: str = kind) -> object:  # what a worker or API process does first
+            return frame_at(artifact.loads(blob), 0.4, kind, resolution=128, source_keyframe=0)
+        t_warm, t_cold = timed(warm, args.repeats), timed(cold, args.repeats)
+        print(f"| {label}, cold: model read from its {len(blob) / 1e6:.1f} MB of bytes "
+              f"| {t_cold:.4f} | {t_cold / t_warm:.2f} | the same frame, model loaded "
+              f"({t_warm:.4f} s) |")
+    print("\n(A frame the API has already rendered is served from its LRU cache without "
+          "touching the model: `python -m bench.load` measures that over HTTP.)\n")
+
+    budgets = [float(b) for b in args.curve.split(",") if b.strip()]
+    if budgets:
+        curve(args.data, budgets, args.reference_s, args.curve_resolution)
+
+
+def curve(data: Path, budgets: list[float], default_s: float, resolution: int) -> None:
+    """Chamfer distance at the captured in-betweens against the training budget."""
+    from bench.quality import load, run  # the same scenario and scoring as the quality table
+
+    if not (data / "a_motion").exists():
+        print(f"(training curve skipped: {data}/a_motion not found)")
+        return
+    results = {}
+    for budget in sorted(set(budgets) | {default_s}):
+        r = run(load(data, "pair"), budget, 0.1, resolution, seed=0)
+        results[budget] = (r["methods"]["ours (advected)"]["CD x1e4"],
+                           r["methods"]["ours (implicit)"]["CD x1e4"], r["steps"])
+    ref_adv, ref_imp, _ = results[default_s]
+    print("| training budget (s) | × default budget | steps | CD ×10⁴ advected | × default "
+          f"| CD ×10⁴ implicit {resolution}³ | × default |")
+    print("|---|---|---|---|---|---|---|")
+    for budget, (adv, imp, steps) in results.items():
+        print(f"| {budget:.0f} | {budget / default_s:.2f} | {steps} | {adv:.2f} "
+              f"| {adv / ref_adv:.2f} | {imp:.2f} | {imp / ref_imp:.2f} |")
+    print()
+    for column, label in ((0, "advected mesh"), (1, "implicit mesh")):
+        reached = min(b for b, cds in results.items()
+                      if cds[column] <= 1.1 * results[default_s][column])
+        print(f"seconds to reach the default quality, {label} (CD within 10% of the "
+              f"{default_s:.0f}-s run): {reached:.0f}")
 
 
 if __name__ == "__main__":

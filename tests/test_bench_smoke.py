@@ -10,7 +10,14 @@ from bench import correspondence, load, quality, speed
 def test_speed_benchmark_runs(capsys):
     speed.main(["--train-s", "2", "--repeats", "1", "--data", "/nonexistent"])
     out = capsys.readouterr().out
-    assert "training step" in out and "mesh" in out
+    assert "training step" in out and "mesh" in out and "cold" in out
+    assert "training curve skipped" in out
+
+
+def test_speed_benchmark_draws_its_training_curve(shared_data, capsys):
+    speed.curve(shared_data / "human-5k", [1.0], default_s=2.0, resolution=32)
+    out = capsys.readouterr().out
+    assert "| training budget (s) |" in out and "seconds to reach the default quality, advected mesh" in out
 
 
 def test_load_benchmark_serves_every_frame_while_a_job_trains(capsys):
