@@ -5,7 +5,8 @@
 Starts ``fourdeform serve`` on a free loopback port with a fresh data directory, trains one
 small sequence to ``ready``, starts a second, longer job, and while that one trains sends
 bounded batches of requests (count and wall time both capped): cached frames (the same t
-again and again), uncached ``points`` frames (a new t each time) and uncached 64³ meshes.
+again and again: ``points`` and a 64³ ``mesh``) and uncached ones (a new t each time:
+``points``, ``advected`` and 64³ ``mesh``).
 Prints requests per second and p50/p99 latency, each as a ratio to the p50 of ``/healthz``
 measured in the same run, and how far the training job advanced meanwhile. Traffic goes to
 127.0.0.1 only.
@@ -149,6 +150,11 @@ def main(argv: list[str] | None = None) -> None:
             "cached frame (points, same t)": [f"{frame}?t=0.5&kind=points&format=npy"] * n,
             "uncached frame (points, new t)": [f"{frame}?t={0.001 * i:.3f}&kind=points&format=npy"
                                                for i in range(1, n + 1)],
+            "uncached frame (advected, new t)": [f"{frame}?t={0.3 + 0.001 * i:.3f}"
+                                                 f"&kind=advected&format=ply"
+                                                 for i in range(1, n + 1)],
+            "cached frame (mesh 64³, same t)": [f"{frame}?t=0.25&kind=mesh&resolution=64"
+                                                f"&format=ply"] * n,
             "uncached frame (mesh 64³, new t)": [f"{frame}?t={0.5 + 0.001 * i:.3f}&kind=mesh"
                                                  f"&resolution=64&format=ply"
                                                  for i in range(1, max(n // 10, 5) + 1)],

@@ -24,7 +24,7 @@ def test_load_benchmark_serves_every_frame_while_a_job_trains(capsys):
     load.main(["--requests", "20", "--concurrency", "2", "--train-s", "30", "--max-s", "60"])
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| ") and "failed" not in line]
-    assert len(rows) == 4
+    assert len(rows) == 6
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert int(cells[1]) > 0 and int(cells[2]) == 0, row  # done > 0, failed == 0
