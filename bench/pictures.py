@@ -13,7 +13,8 @@ def scenario_picture(sc, model, path: Path, n_frames: int = 5) -> Path:
     """Advected frames at evenly spaced t, front view (x right, z up).
 
     Frames at a captured in-between are coloured by each vertex's distance to its captured
-    position; the last frame by the distance of the carried source to its true end position;
+    position, frames at a keyframe of the same vertex order by the distance to that keyframe,
+    the last frame otherwise by the distance of the carried source to its true end position;
     others are grey. The colour scale is shared and labelled in centimetres.
     """
     import matplotlib
@@ -30,8 +31,11 @@ def scenario_picture(sc, model, path: Path, n_frames: int = 5) -> Path:
         v = frame.vertices
         err = None
         near = [g for g in gt_times if abs(g - t) < 1e-9]
+        key = np.flatnonzero(np.abs(sc.key_times - t) < 1e-9)
         if near:
             err = np.linalg.norm(v - sc.gt_verts[gt_times.index(near[0])], axis=1)
+        elif len(key) and sc.same_topology:  # keyframes in one vertex order: vertex i is i
+            err = np.linalg.norm(v - sc.keyframes[key[0]], axis=1)
         elif t == times[-1] and len(sc.truth) == 1:
             tr = sc.truth[0]
             err = np.full(len(v), np.nan)
