@@ -1,7 +1,7 @@
 """Speed benchmark: training steps, frames, memory, time to quality. Prints markdown tables.
 
     python -m bench.speed [--data ../shared/data/human-13k] [--train-s 30] [--repeats 5]
-                          [--curve 15,30,60,120]
+                          [--curve 15,30,60] [--reference-s 120]
 
 Every time comes with a ratio to a baseline measured in the same run, because shared
 machines are noisy: a training step against one plain forward+backward of φ on the same rows,
@@ -84,6 +84,7 @@ def main(argv: list[str] | None = None) -> None:
           f"{len(kfs[0].vertices)} vertices per keyframe\n")
 
     # --- training step, per phase, against a plain φ forward+backward on the same rows.
+    # (These steps update the trainer's weights; the timed run below only counts steps.)
     rows, parts = [], {}
     for p, label in ((0.05, "warm-up"), (0.5, "joint"), (0.95, "fine-tune")):
         phase, coupling = phase_at(p, cfg)
