@@ -3,7 +3,8 @@
 ``estimate_correspondence`` is what training calls for a pair that came without matches:
 the spectral matcher (``spectral``) for meshes and point clouds, which handles articulation
 and left/right symmetry; the rigid matcher (``rigid``) only when the spectral one cannot run
-(too few points for a basis) or keeps too little.
+(too few points for a basis). A spectral estimate that keeps too few matches is refused
+(``InvalidInput``) rather than replaced by a guess.
 """
 
 from __future__ import annotations
