@@ -106,15 +106,18 @@ def test_nearest_rows_agrees_with_a_k_d_tree_in_high_dimension():
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(3)
-    points = rng.standard_normal((3000, 60))
-    queries = rng.standard_normal((2500, 60))  # more than one block of rows
-    _, truth = cKDTree(points).query(queries)
+    # Rows far from the origin compared with their spacing (a spectral embedding's constant
+    # first column is such an offset, far milder); queries close to the points, so that
+    # neighbours nearly tie. Single precision without centring loses the differences here.
+    points = rng.standard_normal((3000, 60)) * 0.05 + 1000.0
+    queries = points[rng.integers(0, 3000, 2500)] + rng.standard_normal((2500, 60)) * 0.01
+    _, truth = cKDTree(points).query(queries)  # 2,500 queries: more than one block of rows
     found = nearest_rows(queries, points)
     # Single precision may swap only near-ties: then both are (almost) equally near.
     d_found = np.linalg.norm(points[found] - queries, axis=1)
     d_truth = np.linalg.norm(points[truth] - queries, axis=1)
     assert np.mean(found == truth) > 0.99
-    np.testing.assert_allclose(d_found, d_truth, rtol=1e-4)
+    np.testing.assert_allclose(d_found, d_truth, rtol=1e-3)
 
 
 def test_point_clouds_get_a_connected_basis_and_outward_normals():

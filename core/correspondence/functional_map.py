@@ -11,7 +11,8 @@ import numpy as np
 
 from .surface import Surface
 
-# Rows of queries compared at once in ``nearest_rows``: 1024 × 6,000 floats is 25 MB.
+# Rows of queries compared at once in ``nearest_rows``: 1024 × 6,000 target rows in single
+# precision is 25 MB (53 MB at 13k), and a temporary of the same size.
 _BLOCK = 1024
 
 
@@ -30,14 +31,16 @@ def nearest_rows(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
     nearly every leaf: it took 80% of a matcher run (13.1 of 16.6 s, 5k-vertex pair b). The
     expansion ‖q‖² − 2 q·p + ‖p‖² turns the search into matrix products instead.
     """
-    # Single precision halves the time again (10.6 → 6.9 s on pair b). It can swap near-ties,
-    # which are as good a match, but downstream choices may then differ (pair a: 99.8% → 97%
-    # of the dense map within 5%, kept matches 100% → 99.2%).
-    points_t = np.ascontiguousarray(points.T, np.float32)
+    # Single precision halves the time again (10.6 → 6.9 s on pair b). Centred first, so that
+    # its digits go to the differences between rows, not to an offset they share (the constant
+    # eigenfunction is one): uncentred, pair a fell from 99.8% to 97.0% of the dense map within
+    # 5%; centred, it is back at 99.8% (3,514 matches kept against 3,519 in double precision).
+    centre = points.mean(axis=0)
+    points_t = np.ascontiguousarray((points - centre).T, np.float32)
     half_sq = 0.5 * np.einsum("ij,ij->j", points_t, points_t)
     out = np.empty(len(queries), np.int64)
     for start in range(0, len(queries), _BLOCK):
-        q = np.asarray(queries[start:start + _BLOCK], np.float32)
+        q = np.asarray(queries[start:start + _BLOCK] - centre, np.float32)
         # ‖q‖² is the same along a row, so it does not change the argmin.
         out[start:start + _BLOCK] = np.argmin(half_sq - q @ points_t, axis=1)
     return out
