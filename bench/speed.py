@@ -1,7 +1,7 @@
 """Speed benchmark: training steps, frames, memory, time to quality. Prints markdown tables.
 
     python -m bench.speed [--data ../shared/data/human-13k] [--train-s 30] [--repeats 5]
-                          [--curve 15,30,60] [--reference-s 120]
+                          [--curve 15,30,60] [--reference-s 120] [--curve-resolution 64]
 
 Every time comes with a ratio to a baseline measured in the same run, because shared
 machines are noisy: a training step against one plain forward+backward of φ on the same rows,
@@ -84,8 +84,10 @@ def main(argv: list[str] | None = None) -> None:
           f"{len(kfs[0].vertices)} vertices per keyframe\n")
 
     # --- training step, per phase, against a plain φ forward+backward on the same rows.
-    # (These steps update the trainer's weights; the timed run below only counts steps.)
-    rows, parts = [], {}
+    # The timed steps update the weights; the trainer is put back afterwards, so the budgeted
+    # run below starts from the same state as a real job.
+    fresh = trainer.checkpoint()
+    rows, step_breakdown = [], {}
     for p, label in ((0.05, "warm-up"), (0.5, "joint"), (0.95, "fine-tune")):
         phase, coupling = phase_at(p, cfg)
         seen: dict[str, list[float]] = {}
@@ -110,7 +112,8 @@ def main(argv: list[str] | None = None) -> None:
                 trainer.opt_v.step()
             lap("optimiser steps")
         rows.append((label, timed(step, args.repeats)))
-        parts[label] = {name: float(np.median(t[1:])) for name, t in seen.items()}
+        step_breakdown[label] = {name: float(np.median(t[1:])) for name, t in seen.items()}
+    trainer.restore(fresh)
     n_rows = cfg.batch_matches + 2 * (cfg.batch_surface + cfg.batch_near) + cfg.batch_box
     x = torch.randn(n_rows * (cfg.flow_steps + 1), 3) * 0.5
     code = net.pair_code(torch.zeros(len(x), dtype=torch.long)).detach()
@@ -126,7 +129,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"| (baseline: plain φ, {len(x)} rows) | {base:.4f} | 1.0 |\n")
     print("| where a joint step spends its time | seconds | share |")
     print("|---|---|---|")
-    joint = parts["joint"]
+    joint = step_breakdown["joint"]
     for name, t in joint.items():
         print(f"| {name} | {t:.4f} | {t / sum(joint.values()):.0%} |")
     print()

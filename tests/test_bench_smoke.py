@@ -17,7 +17,11 @@ def test_speed_benchmark_runs(capsys):
 def test_speed_benchmark_draws_its_training_curve(shared_data, capsys):
     speed.curve(shared_data / "human-5k", [1.0], default_s=2.0, resolution=32)
     out = capsys.readouterr().out
-    assert "| training budget (s) |" in out and "seconds to reach the default quality, advected mesh" in out
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")]
+            for line in out.splitlines() if re.match(r"\| \d", line)}
+    assert set(rows) == {"1", "2"}            # one row per budget, the reference included
+    assert rows["2"][4] == rows["2"][6] == "1.00"  # the reference against itself
+    assert "seconds to reach the default quality, advected mesh" in out
 
 
 def test_load_benchmark_serves_every_frame_while_a_job_trains(capsys):
