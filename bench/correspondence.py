@@ -1,6 +1,7 @@
 """Correspondence benchmark: the estimated matches against the dense ground truth.
 
     python -m bench.correspondence --data ../shared/data/human-5k [--cases a01,a04,b,c,d,e]
+                                   (also a12, a23, a34: the sequence's other pairs)
                                    [--inputs mesh,pc,scan] [--points 400]
 
 For every pair and input kind it runs the spectral matcher behind
@@ -30,6 +31,10 @@ from core.keyframes import InvalidInput, Keyframe
 PAIRS = {  # name: (folder, source file, target file)
     "a01": ("a_motion", "key_00", "key_01"),
     "a04": ("a_motion", "key_00", "key_04"),
+    # The other consecutive pairs of the sequence (not in the default --cases).
+    "a12": ("a_motion", "key_01", "key_02"),
+    "a23": ("a_motion", "key_02", "key_03"),
+    "a34": ("a_motion", "key_03", "key_04"),
     "b": ("b_large_deform", "src", "tgt"),
     "c": ("c_non_isometric", "src", "tgt"),
     "d": ("d_partial", "src_full", "tgt_partial"),
@@ -159,7 +164,8 @@ def run_case(case: Case, n_points: int, seed: int) -> dict:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, default=Path("../shared/data/human-5k"))
-    ap.add_argument("--cases", default=",".join(PAIRS))
+    ap.add_argument("--cases", default="a01,a04,b,c,d,e",
+                    help=f"pairs to run, from {', '.join(PAIRS)}")
     ap.add_argument("--inputs", default="mesh,pc,scan")
     ap.add_argument("--points", type=int, default=400, help="points scored per case")
     ap.add_argument("--seed", type=int, default=0)
