@@ -38,9 +38,10 @@ class Manifest(BaseModel):
 
     times: list[float] | None = Field(
         None, description="one per keyframe, strictly increasing; default evenly on [0, 1]")
-    correspondences: Literal["same_order"] | list[list[list[int]] | Literal["same_order"] | None] | None = Field(
-        None, description="'same_order' for all pairs, or one entry per consecutive pair: "
-                          "an (M, 2) list of [index in k, index in k+1], 'same_order', or null "
+    correspondences: Literal["same_order", "none"] | list[list[list[int]] | Literal["same_order", "none"] | None] | None = Field(
+        None, description="'same_order' or 'none' for all pairs, or one entry per consecutive "
+                          "pair: an (M, 2) list of [index in k, index in k+1], 'same_order', "
+                          "'none' (train without matches: implicit meshes only) or null "
                           "(estimated)")
     correspondence_fraction: float | None = Field(None, gt=0, le=1)
     options: TrainingOptions = Field(default_factory=TrainingOptions)
@@ -59,8 +60,8 @@ def build_sequence(keyframes: list[Keyframe], manifest: Manifest) -> Sequence:
     spec = manifest.correspondences
     if spec is None:
         entries: list = [None] * (k - 1)
-    elif spec == "same_order":
-        entries = ["same_order"] * (k - 1)
+    elif spec in ("same_order", "none"):
+        entries = [spec] * (k - 1)
     else:
         if len(spec) != k - 1:
             raise InvalidInput(f"correspondences: expected {k - 1} entries (one per consecutive "
@@ -72,9 +73,13 @@ def build_sequence(keyframes: list[Keyframe], manifest: Manifest) -> Sequence:
             corr.append(None)
         elif e == "same_order":
             corr.append(same_order_correspondence(keyframes[i], keyframes[i + 1]))
+        elif e == "none":
+            corr.append(PairCorrespondence.none())
+        elif len(e) == 0:  # ambiguous: say which of the two meanings is wanted
+            raise InvalidInput(f"correspondences {i}->{i + 1}: an empty list; use null to have "
+                               f"them estimated, or \"none\" to train without matches")
         else:
-            arr = np.asarray(e, dtype=np.int64) if len(e) else np.zeros((0, 2), np.int64)
-            corr.append(PairCorrespondence.from_array(arr))
+            corr.append(PairCorrespondence.from_array(np.asarray(e, dtype=np.int64)))
     times = None if manifest.times is None else np.asarray(manifest.times, np.float64)
     seq = Sequence(keyframes, times, corr).validated()
     if manifest.correspondence_fraction is not None:

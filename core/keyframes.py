@@ -76,7 +76,11 @@ class Keyframe:
 
 @dataclass
 class PairCorrespondence:
-    """Matches between keyframe k (``source``) and k+1 (``target``), with a confidence each."""
+    """Matches between keyframe k (``source``) and k+1 (``target``), with a confidence each.
+
+    No matches at all (``PairCorrespondence.none()``) is a deliberate choice: the pair is then
+    trained without the matching term, V driven by φ alone through the level-set coupling.
+    """
 
     source: np.ndarray                   # (M,) int64 indices into keyframe k
     target: np.ndarray                   # (M,) int64 indices into keyframe k+1
@@ -85,15 +89,20 @@ class PairCorrespondence:
     def __len__(self) -> int:
         return len(self.source)
 
+    @staticmethod
+    def none() -> "PairCorrespondence":
+        """Train this pair without matches (see the class docstring)."""
+        return PairCorrespondence(np.zeros(0, np.int64), np.zeros(0, np.int64))
+
     def validated(self, n_source: int, n_target: int, name: str) -> "PairCorrespondence":
         src = np.asarray(self.source)
         tgt = np.asarray(self.target)
         if src.ndim != 1 or src.shape != tgt.shape:
             raise InvalidInput(f"{name}: source and target indices must be 1-D of equal length")
-        if len(src) == 0:
-            raise InvalidInput(f"{name}: no correspondences given")
         if not (np.issubdtype(src.dtype, np.integer) and np.issubdtype(tgt.dtype, np.integer)):
             raise InvalidInput(f"{name}: indices must be integers")
+        if len(src) == 0:
+            return PairCorrespondence.none()
         if src.min() < 0 or src.max() >= n_source:
             raise InvalidInput(f"{name}: source index outside 0..{n_source - 1}")
         if tgt.min() < 0 or tgt.max() >= n_target:
@@ -167,9 +176,11 @@ def same_order_correspondence(a: Keyframe, b: Keyframe) -> PairCorrespondence:
 
 def subsample_correspondence(corr: PairCorrespondence, fraction: float,
                              rng: np.random.Generator) -> PairCorrespondence:
-    """Keep a random ``fraction`` of the matches (at least one)."""
+    """Keep a random ``fraction`` of the matches (at least one, unless there are none)."""
     if not 0.0 < fraction <= 1.0:
         raise InvalidInput(f"correspondence fraction must be in (0, 1], got {fraction}")
+    if len(corr) == 0:
+        return corr
     m = max(1, int(round(len(corr) * fraction)))
     keep = np.sort(rng.choice(len(corr), size=m, replace=False))
     conf = None if corr.confidence is None else corr.confidence[keep]

@@ -67,7 +67,9 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
             kb.append(tag(x, p))
             kbs.append(torch.full((len(x),), side))
             kbd.append(pool.distance(x))
-        i = draw(len(p.match_source), n_match, gen)
+        # A pair trained without matches contributes no matching rows.
+        i = draw(len(p.match_source), n_match, gen) if len(p.match_source) else \
+            torch.zeros(0, dtype=torch.long)
         match.append(tag(p.match_source[i], p))
         mt.append(p.match_target[i])
         mw.append(p.match_weight[i])
@@ -164,12 +166,14 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
         # Volume and distortion act where the shape moves (the flow's points): empty space
         # between limbs need not move rigidly. Smoothness above also covers the box.
         jac = torch.cat(flow.jac[:n_levels])
-        matching = L.matching_loss(flow.levels[-1][:n_match], batch.match_target,
-                                   batch.match_weight)
-        if cfg.symmetric_matching:  # targets carried back must land on their sources too
-            back = flow_back(net, batch.match_target, code[:n_match], cfg)
-            matching = 0.5 * (matching + L.matching_loss(back, batch.match.x, batch.match_weight))
-        out["matching"] = matching
+        if n_match:
+            matching = L.matching_loss(flow.levels[-1][:n_match], batch.match_target,
+                                       batch.match_weight)
+            if cfg.symmetric_matching:  # targets carried back must land on their sources too
+                back = flow_back(net, batch.match_target, code[:n_match], cfg)
+                matching = 0.5 * (matching + L.matching_loss(back, batch.match.x,
+                                                             batch.match_weight))
+            out["matching"] = matching
         out["smoothness"] = L.smoothness_loss(lap_jet.value, lap_jet.second.sum(-1),
                                               cfg.smoothness_alpha)
         out["volume"] = L.volume_loss(jac)

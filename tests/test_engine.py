@@ -10,7 +10,7 @@ from core import artifact
 from core.advect import segments
 from core.config import TrainConfig
 from core.frames import frame_at
-from core.keyframes import Keyframe, Sequence, same_order_correspondence
+from core.keyframes import Keyframe, PairCorrespondence, Sequence, same_order_correspondence
 from core.model import Timeline
 from core.train import TrainingCancelled, train
 
@@ -136,3 +136,20 @@ def test_segments_cut_the_path_at_keyframes():
     assert list(segments(tl, 3.0, 4.0)) == [(1, 1.0, 1.5)]
     assert list(segments(tl, 0.0, -1.0)) == [(0, 0.0, -1.0)]
     assert list(segments(tl, 1.0, 1.0)) == []
+
+
+def test_a_pair_trained_without_matches_fits_both_keyframes_with_phi():
+    # "none": no matching term, V driven by φ through the level-set coupling alone. What φ
+    # gives is still the interpolation of the two surfaces.
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    a = Keyframe(m.vertices, m.faces)
+    b = Keyframe(m.vertices + [0.4, 0.0, 0.0], m.faces)
+    seq = Sequence([a, b], correspondences=[PairCorrespondence.none()])
+    result = train(seq, TrainConfig(**FAST))
+    assert all(np.isfinite(p.losses["total"]) and "matching" not in p.losses
+               for p in result.history)
+    centres = [frame_at(result.model, t, "mesh", resolution=48).vertices.mean(0)[0]
+               for t in (0.0, 0.5, 1.0)]
+    assert centres[0] == pytest.approx(0.0, abs=0.04)
+    assert centres[2] == pytest.approx(0.4, abs=0.04)
+    assert centres[0] < centres[1] < centres[2]

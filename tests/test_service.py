@@ -3,6 +3,7 @@ broker) and production-shaped (PostgreSQL + Redis)."""
 
 from __future__ import annotations
 
+import io
 import json
 
 import numpy as np
@@ -119,6 +120,28 @@ def test_bad_frame_requests_are_problems(service, trained, params, status, text)
         assert r.status_code == status
         assert r.headers["content-type"] == "application/problem+json"
         assert text in r.json()["detail"]
+
+
+def test_a_pair_can_be_trained_without_matches(service):
+    # Bare point clouds the estimator refuses can still be interpolated by φ alone.
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
+    pts = []
+    for i in (0, 1):
+        buf = io.BytesIO()
+        np.save(buf, sphere + [0.3 * i, 0.0, 0.0])
+        pts.append((f"k{i}.npy", buf.getvalue()))
+    manifest = json.dumps({"correspondences": ["none"],
+                           "options": {"preset": "draft", "budget_s": 4}})
+    with service.client() as c:
+        r = upload(c, pts, manifest)
+        assert r.status_code == 202, r.text
+        sid = r.json()["id"]
+        body = wait_status(c, sid, {"ready", "failed"})
+        assert body["status"] == "ready", body
+        mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "mesh",
+                                                        "resolution": 32, "format": "json"})
+        assert mesh.status_code == 200, mesh.text
+        assert len(mesh.json()["faces"]) > 0
 
 
 def test_deform_an_untrained_scan(service, trained):

@@ -90,8 +90,9 @@ def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOp
     if kept < max(4, options.min_kept_share * total):
         raise InvalidInput(
             f"could not estimate reliable correspondences: only {kept} of {total} matches "
-            f"passed the consistency checks; give some matches for this pair, or "
-            f"\"same_order\" if the keyframes share a vertex order")
+            f"passed the consistency checks; give some matches for this pair, "
+            f"\"same_order\" if the keyframes share a vertex order, or \"none\" to train "
+            f"without matches (then only implicit meshes follow the shapes)")
 
 
 def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
