@@ -91,7 +91,7 @@ class PairCorrespondence:
 
     @staticmethod
     def none() -> "PairCorrespondence":
-        """Train this pair without matches (see the class docstring)."""
+        """No matches; given for a pair, it is trained without them (see the class docstring)."""
         return PairCorrespondence(np.zeros(0, np.int64), np.zeros(0, np.int64))
 
     def validated(self, n_source: int, n_target: int, name: str) -> "PairCorrespondence":

@@ -67,9 +67,7 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
             kb.append(tag(x, p))
             kbs.append(torch.full((len(x),), side))
             kbd.append(pool.distance(x))
-        # A pair trained without matches contributes no matching rows.
-        i = draw(len(p.match_source), n_match, gen) if len(p.match_source) else \
-            torch.zeros(0, dtype=torch.long)
+        i = draw(len(p.match_source), n_match, gen)
         match.append(tag(p.match_source[i], p))
         mt.append(p.match_target[i])
         mw.append(p.match_weight[i])

@@ -84,7 +84,12 @@ def pair_data(index: int, source_kf: Keyframe, target_kf: Keyframe, source: Surf
 
 
 def draw(n_available: int, n: int, gen: torch.Generator) -> Tensor:
-    """Indices of a batch (with replacement: cheap, and unbiased for every mean-type term)."""
+    """Indices of a batch (with replacement: cheap, and unbiased for every mean-type term).
+
+    Nothing available gives no indices (a pair trained without matches has no match rows).
+    """
+    if n_available == 0:
+        return torch.zeros(0, dtype=torch.long)
     return torch.randint(0, n_available, (n,), generator=gen)
 
 

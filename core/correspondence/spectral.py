@@ -134,8 +134,7 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
     keep = oriented & (cycle < options.cycle_tolerance) & \
         (desc <= np.quantile(desc, options.descriptor_quantile))
     if keep.sum() < 4:
-        return SpectralMatch(PairCorrespondence(np.zeros(0, np.int64), np.zeros(0, np.int64)),
-                             t_rows[p], s_rows, handedness)
+        return SpectralMatch(PairCorrespondence.none(), t_rows[p], s_rows, handedness)
     conf = np.exp(-((cycle / options.cycle_tolerance) ** 2)) * \
         np.exp(-((desc / (np.median(desc) + 1e-12)) ** 2) / 8.0)
     # Decimation can put two matched points on one input vertex: keep the surer match.
