@@ -61,6 +61,7 @@ class SequenceRow(Base):
     request_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
     version: Mapped[int] = mapped_column(Integer, default=1)   # bumps on every change (ETag)
     train_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
+    matches: Mapped[list | None] = mapped_column(JSON, nullable=True)  # per pair, once ready
 
 
 class BlobRow(Base):

@@ -82,7 +82,8 @@ class JobStore:
                                  .where(SequenceRow.id == sequence_id)))
 
     def finish(self, sequence_id: str, worker: str, status: str, error: str | None = None,
-               progress: dict | None = None, train_seconds: float | None = None) -> bool:
+               progress: dict | None = None, train_seconds: float | None = None,
+               matches: list[dict] | None = None) -> bool:
         now = utcnow()
         values = dict(status=status, error=error, lease_until=None, updated_at=now,
                       finished_at=now, version=SequenceRow.version + 1)
@@ -90,6 +91,8 @@ class JobStore:
             values["progress"] = progress
         if train_seconds is not None:
             values["train_seconds"] = train_seconds
+        if matches is not None:
+            values["matches"] = matches
         with self.sessions.begin() as s:
             res = s.execute(update(SequenceRow)
                             .where(SequenceRow.id == sequence_id, SequenceRow.worker == worker,

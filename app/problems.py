@@ -11,6 +11,7 @@ from pydantic import BaseModel
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from core.advect import UnmatchedPairs
 from core.keyframes import InvalidInput
 
 MEDIA_TYPE = "application/problem+json"
@@ -94,6 +95,11 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(InvalidInput)
     async def _invalid(request: Request, exc: InvalidInput):
         return problem_response(request, 422, str(exc), "Invalid input")
+
+    @app.exception_handler(UnmatchedPairs)
+    async def _unmatched(request: Request, exc: UnmatchedPairs):
+        # The model exists but its state cannot answer this kind of request.
+        return problem_response(request, 409, str(exc), "Trained without correspondences")
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import Literal
 
 from pydantic import BaseModel, Field
 
@@ -15,6 +16,14 @@ class KeyframeSummary(BaseModel):
     vertices: int
     faces: int
     bounds: list[list[float]]
+
+
+class PairMatchesOut(BaseModel):
+    pair: int = Field(description="the pair k → k+1, by k")
+    origin: Literal["given", "estimated", "none"] = Field(
+        description="given (including same_order), estimated, or none")
+    count: int = Field(description="matches the pair was trained with")
+    mean_confidence: float | None = Field(description="mean confidence of those matches")
 
 
 class SequenceOut(BaseModel):
@@ -33,6 +42,9 @@ class SequenceOut(BaseModel):
     error: str | None
     cancel_requested: bool
     train_seconds: float | None
+    matches: list[PairMatchesOut] | None = Field(
+        description="per pair, what training used (set once ready); a pair with origin none "
+                    "serves implicit meshes only")
     links: dict[str, str]
 
     @staticmethod
@@ -46,6 +58,7 @@ class SequenceOut(BaseModel):
             keyframes=[KeyframeSummary(**k) for k in row.keyframes], options=row.options or {},
             progress=row.progress or {}, attempts=row.attempts, error=row.error,
             cancel_requested=row.cancel_requested, train_seconds=row.train_seconds,
+            matches=row.matches,
             links={"self": base, "frame": f"{base}/frame", "model": f"{base}/model",
                    "cancel": f"{base}/cancel", "deform": f"{base}/deform"})
 

@@ -6,6 +6,11 @@ a property of the integration (``steps_per_pair``), not of training. Beyond the 
 keyframe, ``extrapolation="hold"`` keeps the boundary field V(·, s∈{0,1}) (steady motion; the
 default, because the net never saw s outside [0, 1]) and ``"network"`` feeds s outside [0, 1]
 to the net as the paper's Fig. 5 does.
+
+Points are carried only through pairs trained with matches: where a pair had none, V follows
+φ's level sets but nothing ties it to where surface points go (measured: carried points 34 cm
+off their targets on the 5k-vertex body, against 6 cm with 10% of the true matches), so
+``advect`` raises ``UnmatchedPairs`` rather than return points that look right and are not.
 """
 
 from __future__ import annotations
@@ -84,10 +89,36 @@ def _step(vel, x: Tensor, s: float, h: float, method: str) -> Tensor:
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+class UnmatchedPairs(ValueError):
+    """Carrying points to t would cross pairs that were trained without matches."""
+
+    def __init__(self, pairs: list[int]) -> None:
+        self.pairs = pairs
+        names = ", ".join(f"{p}→{p + 1}" for p in pairs)
+        many = len(pairs) > 1
+        super().__init__(f"{'pairs' if many else 'pair'} {names} {'were' if many else 'was'} "
+                         f"trained without correspondences, so points cannot be carried "
+                         f"through {'them' if many else 'it'}; ask for the implicit mesh "
+                         f"(kind=mesh), or train again with matches for "
+                         f"{'those pairs' if many else 'that pair'}")
+
+
+def check_carried(model: ShapeModel, t_from: float, t_to: float) -> None:
+    """Raise ``UnmatchedPairs`` if the path from t_from to t_to crosses an unmatched pair."""
+    crossed = sorted({p for p, s0, s1 in segments(model.timeline, t_from, t_to) if s0 != s1}
+                     & model.unmatched_pairs)
+    if crossed:
+        raise UnmatchedPairs(crossed)
+
+
 def advect(model: ShapeModel, points: np.ndarray, t_from: float, t_to: float,
            steps_per_pair: int = 6, method: str = "midpoint",
            extrapolation: str = "hold") -> np.ndarray:
-    """Advect (N, 3) points in caller coordinates; returns caller coordinates (float64)."""
+    """Advect (N, 3) points in caller coordinates; returns caller coordinates (float64).
+
+    Raises ``UnmatchedPairs`` when the path crosses a pair trained without matches.
+    """
+    check_carried(model, t_from, t_to)
     norm = model.normalisation
     x = torch.as_tensor(norm.forward(points), dtype=torch.float32)
     y = advect_normalised(model, x, t_from, t_to, steps_per_pair, method, extrapolation)

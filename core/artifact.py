@@ -37,6 +37,7 @@ def dumps(model: ShapeModel) -> bytes:
         "times": torch.from_numpy(model.timeline.times.copy()),
         "centre": torch.from_numpy(np.asarray(model.normalisation.centre, np.float64).copy()),
         "scale": float(model.normalisation.scale),
+        "unmatched_pairs": sorted(model.unmatched_pairs),
         "keyframes": [
             {"vertices": torch.from_numpy(np.ascontiguousarray(kf.vertices, np.float32)),
              "faces": None if kf.faces is None else torch.from_numpy(
@@ -73,8 +74,10 @@ def loads(blob: bytes) -> ShapeModel:
         net.load_state_dict(payload["state"])
         timeline = Timeline(payload["times"].numpy())
         norm = Normalisation(payload["centre"].numpy(), float(payload["scale"]))
+        # Absent from models stored before it was recorded; those are served as before.
+        unmatched = [int(p) for p in payload.get("unmatched_pairs", [])]
     except ArtifactError:
         raise
     except Exception as exc:  # any structural mismatch means an incompatible artifact
         raise ArtifactError(f"model is incompatible with this build: {exc}") from exc
-    return ShapeModel(net, timeline, norm, keyframes, cfg)
+    return ShapeModel(net, timeline, norm, keyframes, cfg, unmatched_pairs=unmatched)

@@ -72,6 +72,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     result = train(seq, cfg, on_progress=_progress_printer())
     Path(args.output).write_bytes(artifact.dumps(result.model))
+    for m in result.matches:
+        conf = "" if m.mean_confidence is None else f", mean confidence {m.mean_confidence:.2f}"
+        print(f"  pair {m.pair}→{m.pair + 1}: {m.count} {m.origin} matches{conf}",
+              file=sys.stderr)
     print(f"trained {result.steps} steps in {time.perf_counter() - t0:.1f}s -> {args.output}",
           file=sys.stderr)
     return 0

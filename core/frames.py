@@ -4,6 +4,9 @@
 - ``mesh``: the zero level set of φ at t (any topology; every component unless asked);
 - ``advected``: the nearest keyframe's mesh, its own connectivity moved by V (constant
   topology: for animation and for high-resolution scans).
+
+The kinds that carry points raise ``UnmatchedPairs`` (see ``advect``) on a path through a
+pair trained without matches.
 """
 
 from __future__ import annotations
@@ -12,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .advect import advect
+from .advect import UnmatchedPairs, advect
 from .meshing import implicit_mesh
 from .model import ShapeModel
 
 KINDS = ("mesh", "points", "advected")
+__all__ = ["KINDS", "Frame", "UnmatchedPairs", "deform", "frame_at"]
 
 
 @dataclass

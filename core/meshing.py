@@ -17,7 +17,7 @@ import trimesh
 from scipy import ndimage
 from skimage import measure
 
-from .advect import advect_normalised
+from .advect import advect_normalised, check_carried
 from .model import ShapeModel
 
 CHUNK = 131072
@@ -42,12 +42,21 @@ def _phi_on(model: ShapeModel, pts: np.ndarray, pair: int, s: float) -> np.ndarr
 
 
 def _motion_box(model: ShapeModel, t: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """Bounding box of the nearest keyframe carried to t by the flow, padded."""
-    k = model.timeline.nearest_keyframe(t)
-    verts = model.keyframes[k].vertices
-    take = np.linspace(0, len(verts) - 1, min(len(verts), 2000)).astype(np.int64)
-    x = torch.as_tensor(model.normalisation.forward(verts[take]), dtype=torch.float32)
-    moved = advect_normalised(model, x, float(model.timeline.times[k]), t).numpy()
+    """Bounding box of the nearest keyframe carried to t by the flow, padded.
+
+    Within a pair trained without matches the flow does not say where the surface went, so
+    the box holds both of the pair's keyframes instead.
+    """
+    pair, _ = model.timeline.locate(t)
+    if pair in model.unmatched_pairs:
+        moved = model.normalisation.forward(np.concatenate(
+            [model.keyframes[pair].vertices, model.keyframes[pair + 1].vertices]))
+    else:
+        k = model.timeline.nearest_keyframe(t)
+        verts = model.keyframes[k].vertices
+        take = np.linspace(0, len(verts) - 1, min(len(verts), 2000)).astype(np.int64)
+        x = torch.as_tensor(model.normalisation.forward(verts[take]), dtype=torch.float32)
+        moved = advect_normalised(model, x, float(model.timeline.times[k]), t).numpy()
     lo, hi = moved.min(0), moved.max(0)
     pad = margin * float((hi - lo).max()) + 1e-3
     return lo - pad, hi + pad
@@ -100,10 +109,12 @@ def implicit_mesh(model: ShapeModel, t: float, resolution: int = 128,
     """Mesh of the zero level set at caller time t, in caller coordinates.
 
     Outside the keyframe range φ was never trained, so the mesh at the nearest end is
-    extracted and carried on by the velocity field (method of characteristics on its vertices).
+    extracted and carried on by the velocity field (method of characteristics on its vertices);
+    that raises ``UnmatchedPairs`` when the end pair was trained without matches.
     """
     tl = model.timeline
     t_mesh = min(max(t, tl.start), tl.end)
+    check_carried(model, t_mesh, t)
     verts, faces, _ = implicit_mesh_normalised(model, t_mesh, resolution)
     if len(faces) and largest_only:
         verts, faces = largest_component(verts, faces)

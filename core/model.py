@@ -8,6 +8,8 @@ pair; after the last, s > 1 on the last pair (extrapolation).
 
 from __future__ import annotations
 
+from typing import Iterable
+
 import numpy as np
 import torch
 from torch import Tensor, nn
@@ -100,12 +102,15 @@ class ShapeModel:
     """A trained sequence as inference sees it: net + timeline + normalisation + keyframes."""
 
     def __init__(self, net: FourDeformNet, timeline: Timeline, normalisation: Normalisation,
-                 keyframes: list[Keyframe], config: TrainConfig) -> None:
+                 keyframes: list[Keyframe], config: TrainConfig,
+                 unmatched_pairs: Iterable[int] = ()) -> None:
         self.net = net.eval()
         self.timeline = timeline
         self.normalisation = normalisation
         self.keyframes = keyframes  # in caller coordinates
         self.config = config
+        # Pairs trained without matches: V there follows φ only, so carried points drift.
+        self.unmatched_pairs = frozenset(int(p) for p in unmatched_pairs)
 
     def code(self, pair: int, n: int) -> Tensor:
         with torch.no_grad():

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from .config import TrainConfig
-from .correspondence import resolve_correspondences
+from .correspondence import PairMatches, match_summary, resolve_correspondences
 from .keyframes import Keyframe, Normalisation, Sequence
 from .model import FourDeformNet, ShapeModel, Timeline
 from .objective import draw_batch, step_losses, total_loss
@@ -57,6 +57,7 @@ class TrainResult:
     steps: int
     elapsed_s: float
     history: list[Progress] = field(default_factory=list)
+    matches: list[PairMatches] = field(default_factory=list)
 
 
 @dataclass
@@ -69,11 +70,12 @@ class PreparedSequence:
     pairs: list[PairData]
     box_lo: torch.Tensor
     box_hi: torch.Tensor
+    matches: list[PairMatches]
 
 
 def prepare(sequence: Sequence, cfg: TrainConfig) -> PreparedSequence:
-    seq = sequence.validated()
-    seq = resolve_correspondences(seq, seed=cfg.seed)
+    given = sequence.validated()
+    seq = resolve_correspondences(given, seed=cfg.seed)
     norm = Normalisation.fit(seq.keyframes)
     normed = [Keyframe(norm.forward(kf.vertices), kf.faces, kf.normals) for kf in seq.keyframes]
     rng = np.random.default_rng(cfg.seed)
@@ -83,7 +85,8 @@ def prepare(sequence: Sequence, cfg: TrainConfig) -> PreparedSequence:
     pts = np.concatenate([kf.vertices for kf in normed])
     lo = torch.tensor(pts.min(0) - cfg.box_margin, dtype=torch.float32)
     hi = torch.tensor(pts.max(0) + cfg.box_margin, dtype=torch.float32)
-    return PreparedSequence(seq.keyframes, norm, Timeline(seq.times), pairs, lo, hi)
+    return PreparedSequence(seq.keyframes, norm, Timeline(seq.times), pairs, lo, hi,
+                            match_summary(given, seq))
 
 
 def phase_at(p: float, cfg: TrainConfig) -> tuple[str, float]:
@@ -179,11 +182,13 @@ class Trainer:
             if on_checkpoint is not None and self.elapsed - last_ckpt >= self.cfg.checkpoint_every_s:
                 on_checkpoint(self.checkpoint())
                 last_ckpt = self.elapsed
-        return TrainResult(self.model(), self.step, self.elapsed, history)
+        return TrainResult(self.model(), self.step, self.elapsed, history, self.data.matches)
 
     def model(self) -> ShapeModel:
         d = self.data
-        return ShapeModel(self.net, d.timeline, d.normalisation, d.keyframes, self.cfg)
+        unmatched = [m.pair for m in d.matches if m.count == 0]
+        return ShapeModel(self.net, d.timeline, d.normalisation, d.keyframes, self.cfg,
+                          unmatched_pairs=unmatched)
 
     def checkpoint(self) -> bytes:
         buf = io.BytesIO()

@@ -24,9 +24,10 @@ def test_train_then_frames_of_every_kind(tmp_path):
     pairs = np.stack([np.arange(len(m.vertices))] * 2, 1)
     np.save(tmp_path / "corr.npy", pairs)
     model = tmp_path / "model.fdm"
-    _run("train", str(tmp_path / "k0.ply"), str(tmp_path / "k1.obj"), "-o", str(model),
-         "--corr", str(tmp_path / "corr.npy"), "--corr-fraction", "0.5", "--steps", "80",
-         "--budget-s", "60", "--times", "0", "10")
+    trained = _run("train", str(tmp_path / "k0.ply"), str(tmp_path / "k1.obj"), "-o",
+                   str(model), "--corr", str(tmp_path / "corr.npy"), "--corr-fraction", "0.5",
+                   "--steps", "80", "--budget-s", "60", "--times", "0", "10")
+    assert f"pair 0→1: {len(m.vertices) // 2} given matches" in trained.stderr
     assert model.stat().st_size > 1000
     _run("frame", str(model), "--t", "5", "--kind", "points", "-o", str(tmp_path / "p.ply"))
     _run("frame", str(model), "--t", "5", "--kind", "advected", "-o", str(tmp_path / "a.obj"))

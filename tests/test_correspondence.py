@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from core.correspondence import estimate_correspondence, rigid_correspondence, spectral_match
+from core.correspondence import (estimate_correspondence, match_summary, rigid_correspondence,
+                                 spectral_match)
 from core.correspondence.functional_map import map_to_functional, nearest_orthogonal, nearest_rows
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.surface import build_surface
-from core.keyframes import InvalidInput, Keyframe
+from core.keyframes import InvalidInput, Keyframe, PairCorrespondence, Sequence
 
 
 def _rot(axis, deg):
@@ -169,3 +170,16 @@ def test_a_large_mesh_is_matched_on_a_decimated_copy_and_indexed_in_the_original
     c = estimate_correspondence(src, tgt)
     assert c.source.max() < len(m.vertices) and len(np.unique(c.source)) == len(c)
     assert np.mean(_correct(m.vertices, c, float(np.linalg.norm(m.extents)))) > 0.97
+
+
+def test_the_match_summary_says_where_each_pair_s_matches_came_from():
+    kfs = [Keyframe(np.random.default_rng(i).standard_normal((30, 3))) for i in range(4)]
+    given = PairCorrespondence(np.arange(10), np.arange(10), np.full(10, 0.5))
+    before = Sequence(kfs, correspondences=[given, None, PairCorrespondence.none()]).validated()
+    estimated = PairCorrespondence(np.arange(5), np.arange(5), np.array([1.0, 1, 1, 0, 0]))
+    after = Sequence(before.keyframes, before.times,
+                     [before.correspondences[0], estimated, before.correspondences[2]])
+    assert [m.to_dict() for m in match_summary(before, after)] == [
+        {"pair": 0, "origin": "given", "count": 10, "mean_confidence": 0.5},
+        {"pair": 1, "origin": "estimated", "count": 5, "mean_confidence": 0.6},
+        {"pair": 2, "origin": "none", "count": 0, "mean_confidence": None}]

@@ -7,11 +7,13 @@ import pytest
 import trimesh
 
 from core import artifact
-from core.advect import segments
+from core.advect import UnmatchedPairs, check_carried, segments
 from core.config import TrainConfig
-from core.frames import frame_at
-from core.keyframes import Keyframe, PairCorrespondence, Sequence, same_order_correspondence
-from core.model import Timeline
+from core.correspondence import PairMatches
+from core.frames import deform, frame_at
+from core.keyframes import (Keyframe, Normalisation, PairCorrespondence, Sequence,
+                            same_order_correspondence)
+from core.model import FourDeformNet, ShapeModel, Timeline
 from core.train import TrainingCancelled, train
 
 FAST = dict(steps=300, budget_s=None, pool_size=3000, batch_matches=256, batch_surface=128,
@@ -153,3 +155,30 @@ def test_a_pair_trained_without_matches_fits_both_keyframes_with_phi():
     assert centres[0] == pytest.approx(0.0, abs=0.04)
     assert centres[2] == pytest.approx(0.4, abs=0.04)
     assert centres[0] < centres[1] < centres[2]
+    # Carried points have nothing tying them to the surface: refused, and the record says why.
+    assert result.matches == [PairMatches(0, "none", 0, None)]
+    for model in (result.model, artifact.loads(artifact.dumps(result.model))):
+        assert model.unmatched_pairs == {0}
+        with pytest.raises(UnmatchedPairs, match="pair 0→1 was trained without"):
+            frame_at(model, 0.5, "points")
+        with pytest.raises(UnmatchedPairs, match="kind=mesh"):
+            deform(model, m.vertices, 0, 1.0)
+        with pytest.raises(UnmatchedPairs):  # an extrapolated mesh is carried by V too
+            frame_at(model, 1.2, "mesh", resolution=32)
+        # At a keyframe's own time nothing is carried: its points are served as they are.
+        np.testing.assert_allclose(frame_at(model, 0.0, "points").vertices, m.vertices,
+                                   atol=1e-6)
+
+
+def test_only_paths_through_an_unmatched_pair_are_refused():
+    times = np.array([0.0, 1.0, 2.0])
+    cfg = TrainConfig(**FAST)
+    kfs = [Keyframe(np.eye(3)) for _ in times]
+    model = ShapeModel(FourDeformNet(3, cfg), Timeline(times), Normalisation(np.zeros(3), 1.0),
+                       kfs, cfg, unmatched_pairs=[1])
+    for t_from, t_to in ((0.0, 1.0), (1.0, 0.2), (0.0, -0.5), (1.0, 1.0)):
+        check_carried(model, t_from, t_to)  # pair 0 only (or nothing at all)
+    for t_from, t_to in ((0.0, 1.5), (2.0, 1.0), (2.0, 2.5), (1.0, 1.01)):
+        with pytest.raises(UnmatchedPairs) as err:
+            check_carried(model, t_from, t_to)
+        assert err.value.pairs == [1]

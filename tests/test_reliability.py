@@ -7,7 +7,7 @@ import json
 import time
 
 import pytest
-from sqlalchemy import create_engine, inspect
+from sqlalchemy import create_engine, inspect, text
 
 from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, postgres_available,
                              redis_available, sphere_files, upload, wait_status)
@@ -67,6 +67,28 @@ def test_migrations_upgrade_and_downgrade_sqlite(tmp_path):
     svc.migrate("base", "downgrade")
     assert set(inspect(create_engine(url)).get_table_names()) <= {"alembic_version"}
     svc.migrate()
+
+
+def test_a_sequence_stored_before_a_migration_survives_it_both_ways(tmp_path):
+    svc = Service(tmp_path)
+    svc.migrate("0001")
+    engine = create_engine(f"sqlite:///{tmp_path / 'fourdeform.db'}")
+    row = {"id": "old", "status": "ready", "t": "2026-12-01 00:00:00", "times": "[0.0, 1.0]",
+           "json": "{}", "keyframes": "[]"}
+    with engine.begin() as conn:
+        conn.execute(text(
+            "INSERT INTO sequences (id, status, created_at, updated_at, times, options, "
+            "keyframes, progress, attempts, cancel_requested, version) VALUES "
+            "(:id, :status, :t, :t, :times, :json, :keyframes, :json, 1, 0, 1)"), row)
+    svc.migrate()
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT status, matches FROM sequences")).all() == \
+            [("ready", None)]
+    svc.migrate("0001", "downgrade")
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT id, times FROM sequences")).all() == \
+            [("old", "[0.0, 1.0]")]
+    engine.dispose()
 
 
 @pytest.mark.skipif(not postgres_available(), reason="PostgreSQL on 127.0.0.1 is needed")

@@ -138,10 +138,20 @@ def test_a_pair_can_be_trained_without_matches(service):
         sid = r.json()["id"]
         body = wait_status(c, sid, {"ready", "failed"})
         assert body["status"] == "ready", body
+        assert body["matches"] == [{"pair": 0, "origin": "none", "count": 0,
+                                    "mean_confidence": None}]
         mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "mesh",
                                                         "resolution": 32, "format": "json"})
         assert mesh.status_code == 200, mesh.text
         assert len(mesh.json()["faces"]) > 0
+        # Carried points would not follow the surface: a 409 that says what to ask for.
+        points = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "points"})
+        moved = c.post(f"/sequences/{sid}/deform", data={"t": "0.5"},
+                       files={"file": pts[0]})
+        for r in (points, moved):
+            assert r.status_code == 409, r.text
+            assert r.headers["content-type"] == "application/problem+json"
+            assert "kind=mesh" in r.json()["detail"]
 
 
 def test_deform_an_untrained_scan(service, trained):
@@ -167,6 +177,8 @@ def test_model_export_list_and_delete(service, trained):
     with service.client() as c:
         model = artifact.loads(c.get(f"/sequences/{sid}/model").content)
         assert model.timeline.end == 1.0
+        (record,) = c.get(f"/sequences/{sid}").json()["matches"]
+        assert record["origin"] == "given" and record["count"] == len(model.keyframes[0].vertices)
         listed = c.get("/sequences", params={"status": "ready"}).json()
         assert sid in [s["id"] for s in listed["items"]] and listed["total"] >= 1
         # A second sequence, cancelled while queued or training, then deleted.

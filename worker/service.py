@@ -116,8 +116,9 @@ def run_training(sequence_id: str, worker: str) -> str:
     done = dict(latest, phase="done", percent=100.0, eta_s=0.0)
     _retry_until_reachable(lambda: store.put_blob(sequence_id, MODEL, model), "model write",
                            settings.db_retry_s)
+    matches = [m.to_dict() for m in result.matches]
     _retry_until_reachable(lambda: store.finish(sequence_id, worker, "ready", progress=done,
-                                                train_seconds=train_seconds),
+                                                train_seconds=train_seconds, matches=matches),
                            "finish", settings.db_retry_s)
     return "ready"
 

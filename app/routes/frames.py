@@ -104,7 +104,8 @@ async def deform_upload(
     format: Annotated[Literal["glb", "ply", "obj", "npy", "json"], Form()] = "ply",
 ) -> Response:
     """Carry an untrained scan or mesh from keyframe k to time(s) t; faces are kept.
-    Several times come back as one ``npy`` (T, N, 3) array or one ``json`` document."""
+    Several times come back as one ``npy`` array of shape (T·N, 3) (T blocks of N rows) or
+    one ``json`` document."""
     row, _, model = await run_in_threadpool(_ready_model, request, store, sequence_id)
     try:
         times = json.loads(t)

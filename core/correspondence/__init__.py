@@ -9,12 +9,16 @@ and left/right symmetry; the rigid matcher (``rigid``) only when the spectral on
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numpy as np
+
 from ..keyframes import Keyframe, PairCorrespondence, Sequence
 from .rigid import rigid_correspondence
 from .spectral import SpectralOptions, require_reliable, spectral_match
 
-__all__ = ["estimate_correspondence", "resolve_correspondences", "rigid_correspondence",
-           "spectral_match"]
+__all__ = ["PairMatches", "estimate_correspondence", "match_summary",
+           "resolve_correspondences", "rigid_correspondence", "spectral_match"]
 
 MIN_SPECTRAL_POINTS = 200
 
@@ -38,3 +42,29 @@ def resolve_correspondences(seq: Sequence, seed: int = 0) -> Sequence:
             corr[i] = estimate_correspondence(seq.keyframes[i], seq.keyframes[i + 1], seed=seed)
     return Sequence(seq.keyframes, seq.times, corr)
 
+
+
+@dataclass(frozen=True)
+class PairMatches:
+    """What one pair was trained with: where its matches came from and how many there were."""
+
+    pair: int
+    origin: str                     # "given", "estimated" or "none"
+    count: int
+    mean_confidence: float | None   # None when the matches carry no confidences
+
+    def to_dict(self) -> dict:
+        return {"pair": self.pair, "origin": self.origin, "count": self.count,
+                "mean_confidence": self.mean_confidence}
+
+
+def match_summary(given: Sequence, resolved: Sequence) -> list[PairMatches]:
+    """One ``PairMatches`` per pair; ``given`` is the sequence before estimation filled it."""
+    out = []
+    for i, (before, after) in enumerate(zip(given.correspondences, resolved.correspondences)):
+        n = len(after)
+        origin = "estimated" if before is None else ("given" if n else "none")
+        conf = None if after.confidence is None or n == 0 else \
+            round(float(np.mean(after.confidence)), 4)
+        out.append(PairMatches(i, origin, n, conf))
+    return out
