@@ -79,7 +79,13 @@ def build_sequence(keyframes: list[Keyframe], manifest: Manifest) -> Sequence:
             raise InvalidInput(f"correspondences {i}->{i + 1}: an empty list; use null to have "
                                f"them estimated, or \"none\" to train without matches")
         else:
-            corr.append(PairCorrespondence.from_array(np.asarray(e, dtype=np.int64)))
+            try:
+                pairs = np.asarray(e, dtype=np.int64)
+            except (OverflowError, ValueError):  # ragged rows, or beyond 64-bit integers
+                raise InvalidInput(f"correspondences {i}->{i + 1}: expected a list of "
+                                   f"[index in keyframe {i}, index in keyframe {i + 1}] "
+                                   f"pairs of integers") from None
+            corr.append(PairCorrespondence.from_array(pairs))
     times = None if manifest.times is None else np.asarray(manifest.times, np.float64)
     seq = Sequence(keyframes, times, corr).validated()
     if manifest.correspondence_fraction is not None:

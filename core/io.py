@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +120,8 @@ def write_frame(vertices: np.ndarray, faces: np.ndarray | None, fmt: str,
         body = {"vertices": v.round(6).tolist(), "faces": None if f is None else f.tolist()}
         body.update(extra or {})
         return json.dumps(body, separators=(",", ":")).encode()
+    if len(v) == 0:
+        return _empty(fmt)
     if f is not None and len(f):
         geom = trimesh.Trimesh(v, f, process=False)
     else:
@@ -127,3 +130,17 @@ def write_frame(vertices: np.ndarray, faces: np.ndarray | None, fmt: str,
             return "".join(f"v {a:.6f} {b:.6f} {c:.6f}\n" for a, b, c in v).encode()
     out = geom.export(file_type=fmt)
     return out.encode() if isinstance(out, str) else out
+
+
+def _empty(fmt: str) -> bytes:
+    """A valid file holding no geometry (a level set can be empty; exporters refuse that)."""
+    if fmt == "ply":
+        return (b"ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty float x\n"
+                b"property float y\nproperty float z\nelement face 0\n"
+                b"property list uchar int vertex_indices\nend_header\n")
+    if fmt == "obj":
+        return b""
+    body = json.dumps({"asset": {"version": "2.0"}, "scenes": [{}], "scene": 0}).encode()
+    body += b" " * (-len(body) % 4)  # GLB chunks are 4-byte aligned, JSON padded with spaces
+    chunk = struct.pack("<II", len(body), 0x4E4F534A) + body
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(chunk)) + chunk

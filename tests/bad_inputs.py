@@ -122,6 +122,8 @@ def corpus():
     yield "correspondences negative", good, json.dumps({"correspondences": [[[-1, 0]]]})
     yield "correspondences wrong width", good, json.dumps({"correspondences": [[[0, 1, 2]]]})
     yield "correspondences empty", good, json.dumps({"correspondences": [[]]})
+    yield "correspondences beyond int64", good, json.dumps({"correspondences": [[[2**70, 0]]]})
+    yield "correspondences ragged", good, json.dumps({"correspondences": [[[1, 2], [3]]]})
     yield "same order with different counts", [("a.ply", GOOD), ("b.npy", _npy(v[:20]))], \
         json.dumps({"correspondences": "same_order"})
     yield "fraction zero", good, json.dumps({"correspondence_fraction": 0})

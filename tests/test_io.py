@@ -102,3 +102,18 @@ def test_written_points_and_json(sphere):
     body = json.loads(write_frame(sphere.vertices, sphere.faces, "json", {"t": 0.5}))
     assert body["t"] == 0.5 and len(body["faces"]) == len(sphere.faces)
     assert read_keyframe(write_frame(sphere.vertices, None, "ply"), "p.ply").faces is None
+
+
+@pytest.mark.parametrize("fmt", ["glb", "ply", "obj", "npy", "json"])
+def test_an_empty_frame_is_a_valid_empty_file(fmt):
+    # A level set can be empty (φ never changes sign in the box); exporters refuse that.
+    blob = write_frame(np.zeros((0, 3)), np.zeros((0, 3), np.int64), fmt)
+    if fmt == "npy":
+        assert np.load(io.BytesIO(blob)).shape == (0, 3)
+    elif fmt == "json":
+        assert json.loads(blob)["vertices"] == []
+    elif fmt == "obj":
+        assert blob == b""
+    else:  # a reader takes it, and finds nothing in it
+        scene = trimesh.load(trimesh.util.wrap_as_stream(blob), file_type=fmt)
+        assert isinstance(scene, trimesh.Scene) and len(scene.geometry) == 0

@@ -154,6 +154,24 @@ def test_a_pair_can_be_trained_without_matches(service):
             assert "kind=mesh" in r.json()["detail"]
 
 
+@pytest.mark.parametrize("form,text", [
+    ({"t": "1" + "0" * 400}, "finite"),
+    ({"t": "1e999"}, "finite"),
+    ({"t": "[]"}, "1 to 64 numbers"),
+    ({"t": "soon"}, "number"),
+    ({"t": "[0.1, 0.2]", "format": "ply"}, "npy or json"),
+    ({"t": "0.5", "keyframe": "7"}, "keyframe must be in 0..1"),
+])
+def test_bad_deform_requests_are_problems(service, trained, form, text):
+    sid, _ = trained
+    with service.client() as c:
+        r = c.post(f"/sequences/{sid}/deform", data=form,
+                   files={"file": ("p.ply", sphere_files()[0][1])})
+        assert r.status_code == 422, r.text
+        assert r.headers["content-type"] == "application/problem+json"
+        assert text in r.json()["detail"]
+
+
 def test_deform_an_untrained_scan(service, trained):
     sid, _ = trained
     scan = trimesh.creation.icosphere(subdivisions=3, radius=0.29)

@@ -115,8 +115,12 @@ async def deform_upload(
     if not times or len(times) > 64 or not all(isinstance(x, (int, float)) and
                                                 not isinstance(x, bool) for x in times):
         raise ProblemError(422, "t must be a number or a list of 1 to 64 numbers")
+    try:
+        times = [float(x) for x in times]
+    except OverflowError:  # an integer too large for a float
+        raise ProblemError(422, "t must be a finite number") from None
     for x in times:
-        _check_t(row, float(x), settings.extrapolation_window)
+        _check_t(row, x, settings.extrapolation_window)
     if keyframe >= len(row.times):
         raise ProblemError(422, f"keyframe must be in 0..{len(row.times) - 1}")
     if len(times) > 1 and format not in ("npy", "json"):
@@ -130,7 +134,7 @@ async def deform_upload(
                                 f"{settings.max_deform_points}")
 
     def run() -> bytes:
-        outs = [deform(model, kf.vertices, keyframe, float(x)) for x in times]
+        outs = [deform(model, kf.vertices, keyframe, x) for x in times]
         if len(outs) == 1:
             return write_frame(outs[0], kf.faces, format, {"t": times[0]})
         if format == "npy":
