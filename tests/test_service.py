@@ -223,6 +223,22 @@ def test_idempotency_key(service):
         assert other.status_code == 409
 
 
+def test_concurrent_requests_with_one_idempotency_key_make_one_sequence(service):
+    # Both pass the key lookup before either stores: the loser answers as a replay, not a 500.
+    from concurrent.futures import ThreadPoolExecutor
+    manifest = json.dumps({"correspondences": "same_order",
+                           "options": {"budget_s": 1, "preset": "draft"}})
+    files = sphere_files(0.15)
+
+    def send(_):
+        with service.client() as c:
+            return upload(c, files, manifest, {"Idempotency-Key": "race-7"})
+    with ThreadPoolExecutor(4) as pool:
+        answers = list(pool.map(send, range(4)))
+    assert [r.status_code for r in answers] == [202] * 4, [r.text for r in answers]
+    assert len({r.json()["id"] for r in answers}) == 1
+
+
 @pytest.mark.parametrize("files,manifest,text", [
     ([("a.ply", b"")], None, "at least 2 keyframes"),
     ([("a.ply", b""), ("b.ply", b"")], None, "empty"),

@@ -10,6 +10,7 @@ from fastapi import APIRouter, File, Form, Header, Query, Request, Response, Upl
 from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 
 from core.io import MEDIA_TYPES, read_keyframe, write_frame
 from core.keyframes import InvalidInput, MAX_KEYFRAMES
@@ -41,6 +42,19 @@ def _parse_manifest(text: str | None) -> Manifest:
         raise InvalidInput("manifest: " + "; ".join(parts)) from None
 
 
+def _by_idempotency_key(store, key: str) -> SequenceRow | None:
+    with store.sessions() as s:
+        return s.scalar(select(SequenceRow).where(SequenceRow.idempotency_key == key))
+
+
+def _replay(prior: SequenceRow, digest: str, response: Response, settings) -> SequenceOut:
+    """The answer to a repeated request: the first one's sequence, if it was the same body."""
+    if prior.request_hash != digest:
+        raise ProblemError(409, "this Idempotency-Key was used for a different request")
+    response.headers["Location"] = f"/sequences/{prior.id}"
+    return SequenceOut.of(prior, settings.extrapolation_window)
+
+
 @router.post("", status_code=202, response_model=SequenceOut,
              responses=problem_responses(401, 409, 413, 422, 429, 503))
 async def create_sequence(
@@ -68,30 +82,42 @@ async def create_sequence(
     digest = request_hash(raw + [(manifest or "").encode()] + [n.encode() for n in names])
 
     if idempotency_key:
-        with store.sessions() as s:
-            prior = s.scalar(select(SequenceRow).where(
-                SequenceRow.idempotency_key == idempotency_key))
+        prior = await run_in_threadpool(_by_idempotency_key, store, idempotency_key)
         if prior is not None:
-            if prior.request_hash != digest:
-                raise ProblemError(409, "this Idempotency-Key was used for a different request")
-            response.headers["Location"] = f"/sequences/{prior.id}"
-            return SequenceOut.of(prior, settings.extrapolation_window)
+            return _replay(prior, digest, response, settings)
 
     def parse():
         kfs = [read_keyframe(data, name) for data, name in zip(raw, names)]
         return kfs, build_sequence(kfs, man)
     kfs, seq = await run_in_threadpool(parse)
-    blobs = blobs_for(seq)
-    row = SequenceRow(times=[float(t) for t in seq.times], options=man.options.model_dump(),
-                      keyframes=[keyframe_summary(k, n) for k, n in zip(kfs, names)],
-                      progress={"phase": "queued", "percent": 0.0},
-                      idempotency_key=idempotency_key, request_hash=digest)
-    with store.sessions.begin() as s:  # rows and blobs in one transaction: all or nothing
-        s.add(row)
-        s.flush()
-        for name, data in blobs.items():
-            s.add(BlobRow(sequence_id=row.id, name=name, data=data, size=len(data)))
-    enqueue_training(row.id)  # if the broker is away, the reaper sends it later
+
+    def store_and_enqueue() -> SequenceRow | None:
+        """The new row, or None when a concurrent request with this key stored first."""
+        blobs = blobs_for(seq)
+        row = SequenceRow(times=[float(t) for t in seq.times], options=man.options.model_dump(),
+                          keyframes=[keyframe_summary(k, n) for k, n in zip(kfs, names)],
+                          progress={"phase": "queued", "percent": 0.0},
+                          idempotency_key=idempotency_key, request_hash=digest)
+        try:
+            with store.sessions.begin() as s:  # rows and blobs at once: all or nothing
+                s.add(row)
+                s.flush()
+                for name, data in blobs.items():
+                    s.add(BlobRow(sequence_id=row.id, name=name, data=data, size=len(data)))
+        except IntegrityError:
+            if idempotency_key is None:
+                raise
+            return None  # the key's unique constraint: the other request won the race
+        enqueue_training(row.id)  # if the broker is away, the reaper sends it later
+        return row
+    # Database and broker calls block: off the event loop, so other clients are not stalled.
+    row = await run_in_threadpool(store_and_enqueue)
+    if row is None:
+        prior = await run_in_threadpool(_by_idempotency_key, store, idempotency_key)
+        if prior is None:  # stored and deleted again in between
+            raise ProblemError(409, "a concurrent request with this Idempotency-Key changed "
+                                    "it meanwhile; send the request again")
+        return _replay(prior, digest, response, settings)
     response.headers["Location"] = f"/sequences/{row.id}"
     return SequenceOut.of(row, settings.extrapolation_window)
 
