@@ -130,26 +130,36 @@ class JobStore:
         now = utcnow()
         resend: list[str] = []
         with self.sessions.begin() as s:
-            expired = s.scalars(select(SequenceRow).where(
+            expired = s.execute(select(SequenceRow.id, SequenceRow.cancel_requested,
+                                       SequenceRow.attempts).where(
                 SequenceRow.status == "training", SequenceRow.lease_until < now)).all()
-            for row in expired:
-                if row.cancel_requested:
-                    row.status, row.finished_at = "cancelled", now
-                elif row.attempts >= max_attempts:
-                    row.status, row.finished_at = "failed", now
-                    row.error = (f"gave up after {row.attempts} attempts: the worker stopped "
-                                 f"responding each time (killed, out of memory, or crashed)")
+            for sid, cancel_requested, attempts in expired:
+                if cancel_requested:
+                    values = dict(status="cancelled", finished_at=now)
+                elif attempts >= max_attempts:
+                    values = dict(status="failed", finished_at=now, error=(
+                        f"gave up after {attempts} attempts: the worker stopped responding "
+                        f"each time (killed, out of memory, or crashed)"))
                 else:
-                    row.status = "queued"
-                    resend.append(row.id)
-                row.lease_until, row.updated_at, row.version = None, now, row.version + 1
+                    values = dict(status="queued")
+                # Conditional, like every transition: a heartbeat or a finish that committed
+                # since the SELECT above wins, and the row is left alone.
+                res = s.execute(update(SequenceRow).where(
+                    SequenceRow.id == sid, SequenceRow.status == "training",
+                    SequenceRow.lease_until < now).values(
+                    lease_until=None, updated_at=now, version=SequenceRow.version + 1,
+                    **values))
+                if res.rowcount == 1 and values["status"] == "queued":
+                    resend.append(sid)
+            cutoff = now - timedelta(seconds=requeue_after_s)
             stale = s.scalars(select(SequenceRow.id).where(
-                SequenceRow.status == "queued",
-                SequenceRow.updated_at < now - timedelta(seconds=requeue_after_s))).all()
+                SequenceRow.status == "queued", SequenceRow.updated_at < cutoff)).all()
             for sid in stale:
-                s.execute(update(SequenceRow).where(SequenceRow.id == sid)
-                          .values(updated_at=now))
-                resend.append(sid)
+                res = s.execute(update(SequenceRow).where(
+                    SequenceRow.id == sid, SequenceRow.status == "queued",
+                    SequenceRow.updated_at < cutoff).values(updated_at=now))
+                if res.rowcount == 1:
+                    resend.append(sid)
         return resend
 
     def worker_seen(self, name: str) -> None:

@@ -1,0 +1,78 @@
+"""The job state machine on a real database: every transition is a conditional UPDATE."""
+
+from __future__ import annotations
+
+import pytest
+from sqlalchemy import event
+from sqlalchemy.orm import sessionmaker
+
+from app.db import Base, SequenceRow, make_engine
+from app.jobs import JobStore
+from service_harness import POSTGRES_URL, postgres_available
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def store(request, tmp_path):
+    if request.param == "sqlite":
+        engine = make_engine(f"sqlite:///{tmp_path / 'jobs.db'}")
+    else:
+        if not postgres_available():
+            pytest.skip("PostgreSQL on 127.0.0.1:5432 (db test) is needed")
+        from test_service import _reset_postgres
+        _reset_postgres()
+        engine = make_engine(POSTGRES_URL)
+    Base.metadata.create_all(engine)
+    yield JobStore(sessionmaker(engine, expire_on_commit=False))
+    Base.metadata.drop_all(engine)
+    engine.dispose()
+
+
+def _expired_training_job(store: JobStore) -> str:
+    with store.sessions.begin() as s:
+        row = SequenceRow(times=[0.0, 1.0], keyframes=[], options={}, progress={})
+        s.add(row)
+    # A negative lease is already over: as if the worker had stopped answering.
+    assert store.claim(row.id, "w1", lease_s=-1.0, max_attempts=3) is not None
+    return row.id
+
+
+def _status(store: JobStore, sid: str) -> str:
+    with store.sessions() as s:
+        return s.get(SequenceRow, sid).status
+
+
+def test_an_expired_lease_is_requeued_once_and_sent_again(store):
+    sid = _expired_training_job(store)
+    assert store.reap(max_attempts=3, requeue_after_s=3600) == [sid]
+    assert _status(store, sid) == "queued"
+    assert store.reap(max_attempts=3, requeue_after_s=3600) == []
+
+
+def test_out_of_attempts_the_job_fails_with_a_reason(store):
+    sid = _expired_training_job(store)
+    assert store.reap(max_attempts=1, requeue_after_s=3600) == []
+    with store.sessions() as s:
+        row = s.get(SequenceRow, sid)
+    assert row.status == "failed" and "gave up after 1 attempts" in row.error
+
+
+def test_a_heartbeat_between_the_reapers_read_and_write_wins(store):
+    # The worker renews its lease after the reaper has read the row as expired and before it
+    # writes: the job must stay with that worker, not go back to the queue.
+    sid = _expired_training_job(store)
+    engine = store.sessions.kw["bind"]
+    fired = []
+
+    def renew_first(conn, cursor, statement, *args):
+        if not fired and statement.lstrip().upper().startswith("UPDATE SEQUENCES"):
+            fired.append(True)
+            assert store.heartbeat(sid, "w1", lease_s=600.0, progress={"step": 5}) is False
+
+    event.listen(engine, "before_cursor_execute", renew_first)
+    try:
+        resent = store.reap(max_attempts=3, requeue_after_s=3600)
+    finally:
+        event.remove(engine, "before_cursor_execute", renew_first)
+    assert fired and resent == []
+    assert _status(store, sid) == "training"
+    assert store.finish(sid, "w1", "ready") and _status(store, sid) == "ready"
