@@ -40,6 +40,7 @@ class Progress:
     elapsed_s: float
     eta_s: float | None
     losses: dict[str, float]
+    matched: tuple[int, int] | None = None  # (pairs estimated, pairs to estimate) while matching
 
 
 # Return True to ask for a cooperative cancel; it is honoured after the current step.
@@ -73,9 +74,21 @@ class PreparedSequence:
     matches: list[PairMatches]
 
 
-def prepare(sequence: Sequence, cfg: TrainConfig) -> PreparedSequence:
+def prepare(sequence: Sequence, cfg: TrainConfig,
+            on_progress: ProgressCallback | None = None) -> PreparedSequence:
+    """Validate, estimate missing matches and build the sampling pools.
+
+    While matches are estimated ``on_progress`` hears a "matching" phase before each pair,
+    and can cancel there as during training.
+    """
     given = sequence.validated()
-    seq = resolve_correspondences(given, seed=cfg.seed)
+    t0 = time.perf_counter()
+
+    def report(done: int, total: int) -> None:
+        if on_progress is not None and on_progress(Progress(
+                "matching", 0, 0.0, time.perf_counter() - t0, None, {}, (done, total))):
+            raise TrainingCancelled(f"cancelled while matching pair {done + 1} of {total}")
+    seq = resolve_correspondences(given, seed=cfg.seed, on_pair=report)
     norm = Normalisation.fit(seq.keyframes)
     normed = [Keyframe(norm.forward(kf.vertices), kf.faces, kf.normals) for kf in seq.keyframes]
     rng = np.random.default_rng(cfg.seed)
@@ -223,7 +236,7 @@ def train(sequence: Sequence, cfg: TrainConfig | None = None,
           resume_from: bytes | None = None) -> TrainResult:
     """Train one model for a whole sequence; resume from a checkpoint when one is given."""
     cfg = cfg or TrainConfig()
-    trainer = Trainer(prepare(sequence, cfg), cfg)
+    trainer = Trainer(prepare(sequence, cfg, on_progress), cfg)
     if resume_from is not None:
         trainer.restore(resume_from)
     return trainer.run(on_progress, on_checkpoint)

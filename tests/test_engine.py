@@ -131,6 +131,18 @@ def test_cancel_checkpoint_and_resume():
                                frame_at(full.model, 0.5, "points").vertices, atol=1e-4)
 
 
+def test_matching_is_reported_and_can_be_cancelled_before_training():
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)  # small: the rigid matcher
+    seq = Sequence([Keyframe(m.vertices, m.faces), Keyframe(m.vertices + [0.05, 0, 0], m.faces)])
+    seen = []
+    result = train(seq, TrainConfig(**dict(FAST, steps=20)), on_progress=seen.append)
+    assert (seen[0].phase, seen[0].matched) == ("matching", (0, 1))
+    assert all(p.matched is None for p in seen[1:]) and seen[-1].step == 20
+    assert result.matches[0].origin == "estimated" and result.matches[0].count > 50
+    with pytest.raises(TrainingCancelled, match="while matching pair 1 of 1"):
+        train(seq, TrainConfig(**FAST), on_progress=lambda p: p.phase == "matching")
+
+
 def test_segments_cut_the_path_at_keyframes():
     tl = Timeline(np.array([0.0, 1.0, 3.0]))
     assert list(segments(tl, 0.5, 2.0)) == [(0, 0.5, 1.0), (1, 0.0, 0.5)]

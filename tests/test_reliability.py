@@ -59,6 +59,28 @@ def test_sigkilled_worker_job_resumes_and_finishes_on_redis(tmp_path):
     assert final["status"] == "ready" and final["attempts"] == 2
 
 
+def test_an_unexpected_error_fails_the_job_at_once_with_a_reason(tmp_path):
+    # A stored checkpoint this build cannot read: a bug-like failure, not the client's input.
+    # The job must say so on its first attempt, not stay "training" until its retries run out.
+    svc = Service(tmp_path).start(worker=False)
+    try:
+        with svc.client() as c:
+            sid = upload(c, sphere_files(), draft_manifest(3)).json()["id"]
+        engine = create_engine(f"sqlite:///{tmp_path / 'fourdeform.db'}")
+        with engine.begin() as conn:
+            conn.execute(text("INSERT INTO blobs (sequence_id, name, data, size, created_at) "
+                              "VALUES (:sid, 'checkpoint', :data, 9, '2026-12-13 00:00:00')"),
+                         {"sid": sid, "data": b"not torch"})
+        engine.dispose()
+        svc.start_worker()
+        with svc.client() as c:
+            final = wait_status(c, sid, {"ready", "failed"}, timeout=120)
+    finally:
+        svc.stop()
+    assert final["status"] == "failed" and final["attempts"] == 1
+    assert "internal error while training" in final["error"]
+
+
 def test_migrations_upgrade_and_downgrade_sqlite(tmp_path):
     svc = Service(tmp_path)
     svc.migrate()

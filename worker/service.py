@@ -13,6 +13,7 @@ import logging
 import time
 from typing import Callable, TypeVar
 
+from celery.exceptions import SoftTimeLimitExceeded
 from sqlalchemy.exc import OperationalError
 
 from app import jobs
@@ -72,18 +73,12 @@ def run_training(sequence_id: str, worker: str) -> str:
     claim = store.claim(sequence_id, worker, settings.lease_s, settings.max_attempts)
     if claim is None:
         return "not claimed"  # finished, cancelled, deleted, or another worker holds it
-    try:
-        seq = load_sequence(store, sequence_id, claim.n_keyframes, claim.times, claim.options)
-        cfg = train_config(claim.options).with_overrides(
-            checkpoint_every_s=settings.checkpoint_every_s)
-    except InvalidInput as exc:
-        store.finish(sequence_id, worker, "failed", error=str(exc))
-        return "failed"
     last = [0.0]
     latest: dict = {}
     curve: list[list[float]] = []  # (step, total loss) for the dashboard's loss plot
 
     def on_progress(p: Progress) -> bool:
+        latest.pop("matched", None)  # only while matching
         latest.update(progress_dict(p, claim.attempt))
         now = time.monotonic()
         if now - last[0] < settings.heartbeat_s and p.fraction < 1.0:
@@ -103,6 +98,9 @@ def run_training(sequence_id: str, worker: str) -> str:
 
     t0 = time.perf_counter()
     try:
+        seq = load_sequence(store, sequence_id, claim.n_keyframes, claim.times, claim.options)
+        cfg = train_config(claim.options).with_overrides(
+            checkpoint_every_s=settings.checkpoint_every_s)
         result = train(seq, cfg, on_progress=on_progress, on_checkpoint=on_checkpoint,
                        resume_from=store.get_blob(sequence_id, CHECKPOINT))
     except TrainingCancelled:
@@ -111,15 +109,34 @@ def run_training(sequence_id: str, worker: str) -> str:
     except InvalidInput as exc:
         store.finish(sequence_id, worker, "failed", error=str(exc))
         return "failed"
+    except SoftTimeLimitExceeded:
+        store.finish(sequence_id, worker, "failed", progress=latest or None,
+                     error=f"training ran past the worker's time limit of "
+                           f"{settings.train_time_limit_s:g} s")
+        return "failed"
+    except OperationalError:
+        raise  # the database is away: nothing can be recorded; the lease lapses, the reaper retries
+    except Exception as exc:
+        # A bug, not the client's input: say so on the job at once, rather than leave it
+        # "training" until its lease lapses and the retries end as "stopped responding".
+        log.exception("training %s failed", sequence_id)
+        store.finish(sequence_id, worker, "failed", progress=latest or None,
+                     error=f"internal error while training ({type(exc).__name__}: {exc}); "
+                           f"the server log has the details")
+        return "failed"
     train_seconds = time.perf_counter() - t0
     model = artifact.dumps(result.model)
     done = dict(latest, phase="done", percent=100.0, eta_s=0.0)
     _retry_until_reachable(lambda: store.put_blob(sequence_id, MODEL, model), "model write",
                            settings.db_retry_s)
     matches = [m.to_dict() for m in result.matches]
-    _retry_until_reachable(lambda: store.finish(sequence_id, worker, "ready", progress=done,
-                                                train_seconds=train_seconds, matches=matches),
-                           "finish", settings.db_retry_s)
+    finished = _retry_until_reachable(
+        lambda: store.finish(sequence_id, worker, "ready", progress=done,
+                             train_seconds=train_seconds, matches=matches),
+        "finish", settings.db_retry_s)
+    if not finished:  # cancelled, deleted or re-queued meanwhile: that state stands
+        log.warning("sequence %s was no longer this worker's when training ended", sequence_id)
+        return "superseded"
     return "ready"
 
 
@@ -128,4 +145,5 @@ def progress_dict(p: Progress, attempt: int) -> dict:
             "elapsed_s": round(p.elapsed_s, 1),
             "eta_s": None if p.eta_s is None else round(p.eta_s, 1),
             "losses": {k: float(f"{v:.4g}") for k, v in p.losses.items()},
-            "attempt": attempt}
+            "attempt": attempt,
+            **({} if p.matched is None else {"matched": list(p.matched)})}

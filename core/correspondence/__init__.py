@@ -10,6 +10,7 @@ and left/right symmetry; the rigid matcher (``rigid``) only when the spectral on
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -34,12 +35,19 @@ def estimate_correspondence(source: Keyframe, target: Keyframe, seed: int = 0,
     return match.correspondence
 
 
-def resolve_correspondences(seq: Sequence, seed: int = 0) -> Sequence:
-    """Fill every pair that came without correspondences with estimated ones."""
+def resolve_correspondences(seq: Sequence, seed: int = 0,
+                            on_pair: Callable[[int, int], None] | None = None) -> Sequence:
+    """Fill every pair that came without correspondences with estimated ones.
+
+    ``on_pair(i, n)`` is called before pair i of the n to estimate (a caller's heartbeat: one
+    estimate takes seconds, a long sequence minutes).
+    """
     corr = list(seq.correspondences)
-    for i, c in enumerate(corr):
-        if c is None:
-            corr[i] = estimate_correspondence(seq.keyframes[i], seq.keyframes[i + 1], seed=seed)
+    todo = [i for i, c in enumerate(corr) if c is None]
+    for done, i in enumerate(todo):
+        if on_pair is not None:
+            on_pair(done, len(todo))
+        corr[i] = estimate_correspondence(seq.keyframes[i], seq.keyframes[i + 1], seed=seed)
     return Sequence(seq.keyframes, seq.times, corr)
 
 
