@@ -39,6 +39,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def limit_body(request: Request, call_next):
         # Refuse oversized bodies before reading them, as problem+json (not plain text).
         length = request.headers.get("content-length")
+        if length is None and "transfer-encoding" in request.headers:
+            # A chunked body has no size to check up front: the limit and the quota would not
+            # see it, so ask for the length (clients send it for any file upload).
+            return problems.problem_response(
+                request, 411, "send the request with a Content-Length header (chunked "
+                              "bodies are not accepted)", "Length Required")
         size = int(length) if length is not None and length.isdigit() else 0
         if size > settings.max_upload_bytes:
             return problems.problem_response(

@@ -125,7 +125,8 @@ class Trainer:
         self.cfg = cfg
         torch.manual_seed(cfg.seed)
         self.net = FourDeformNet(len(prepared.keyframes), cfg)
-        self.opt_phi = torch.optim.Adam(self.net.implicit.parameters(), lr=cfg.learning_rate)
+        self.opt_phi = torch.optim.Adam(self.net.implicit.parameters(),
+                                        lr=cfg.implicit_learning_rate)
         self.opt_v = torch.optim.Adam(
             list(self.net.velocity.parameters()) + [self.net.latents], lr=cfg.learning_rate)
         self.gen = torch.Generator().manual_seed(cfg.seed)

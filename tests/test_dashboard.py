@@ -21,7 +21,8 @@ def test_upload_watch_and_view(tmp_path):
 
     for name, data in sphere_files(shift=0.3, subdivisions=3):
         (tmp_path / name).write_bytes(data)
-    svc = Service(tmp_path / "data")
+    # With an API key, as in production: every call the page makes must carry it.
+    svc = Service(tmp_path / "data", api_key="k3y")
     svc.start()
     try:
         with sync_playwright() as pw:
@@ -34,6 +35,7 @@ def test_upload_watch_and_view(tmp_path):
             errors: list[str] = []
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(svc.url + "/#/new")
+            page.evaluate("localStorage.setItem('fourdeform-api-key', 'k3y')")
             page.set_input_files("#files", [str(tmp_path / "k0.ply"), str(tmp_path / "k1.ply")])
             page.select_option("#preset", "draft")
             page.fill("#budget", "10")
@@ -45,6 +47,10 @@ def test_upload_watch_and_view(tmp_path):
                 timeout=90_000)
             page.wait_for_selector("#job-status.ready", timeout=120_000)
             page.wait_for_selector("#viewer[data-loaded='true']", timeout=60_000)
+            assert "0→1 given 642" in page.text_content("#job-matches")  # same vertex order
+            with page.expect_download(timeout=30_000) as download:
+                page.click("#job-model")
+            model_bytes = open(download.value.path(), "rb").read()
             page.wait_for_timeout(500)
             png = page.locator("#viewer canvas").screenshot(path=str(tmp_path / "viewer.png"))
             shot_dir = os.environ.get("FOURDEFORM_SCREENSHOT_DIR")
@@ -54,6 +60,7 @@ def test_upload_watch_and_view(tmp_path):
             page.wait_for_selector("#jobs .badge.ready", timeout=10_000)
             browser.close()
         assert not errors, errors
+        assert model_bytes.startswith(b"4DEFORM")
         import io
         from PIL import Image
         img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)

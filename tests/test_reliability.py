@@ -140,6 +140,13 @@ def test_api_key_and_body_limit(tmp_path):
             big = upload(c, sphere_files(subdivisions=4), None, {"X-API-Key": "s3cret"})
             assert big.status_code == 413
             assert big.headers["content-type"] == "application/problem+json"
+            # A chunked body has no length to check: refused before it is read, not let past.
+            chunks = (b"x" * 10_000 for _ in range(20))
+            streamed = c.post("/sequences", content=chunks,
+                              headers={"X-API-Key": "s3cret",
+                                       "Content-Type": "multipart/form-data"})
+            assert streamed.status_code == 411, streamed.text
+            assert streamed.headers["content-type"] == "application/problem+json"
     finally:
         svc.stop()
 

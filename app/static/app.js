@@ -142,7 +142,7 @@ $("#upload-form").addEventListener("submit", async (e) => {
   const manifest = { options: { preset: $("#preset").value } };
   const times = $("#times").value.trim();
   if (times) manifest.times = times.split(/[\s,]+/).map(Number);
-  if ($("#corr").value === "same_order") manifest.correspondences = "same_order";
+  if ($("#corr").value !== "estimate") manifest.correspondences = $("#corr").value;
   if ($("#fraction").value) manifest.correspondence_fraction = Number($("#fraction").value);
   if ($("#budget").value) manifest.options.budget_s = Number($("#budget").value);
   const form = new FormData();
@@ -165,7 +165,19 @@ async function openJob(id) {
   $("#job-title").textContent = `Sequence ${id.slice(0, 8)}`;
   $("#job-cancel").onclick = () => post(`/sequences/${id}/cancel`).catch((e) => alert(e.message));
   $("#job-delete").onclick = () => del(id).then(() => { location.hash = "#/"; }).catch((e) => alert(e.message));
+  $("#job-model").onclick = () => downloadModel(id).catch((e) => alert(e.message));
   pollJob();
+}
+
+// A plain link would send no X-API-Key: fetch with the key, then save what came back.
+async function downloadModel(id) {
+  const res = await fetch(`/sequences/${id}/model`, { headers: headers() });
+  if (!res.ok) throw new Error(await problemText(res));
+  const link = document.createElement("a");
+  link.href = URL.createObjectURL(await res.blob());
+  link.download = `${id}.fdm`;
+  link.click();
+  setTimeout(() => URL.revokeObjectURL(link.href), 10_000);
 }
 
 async function pollJob() {
@@ -187,14 +199,25 @@ function renderJob(s) {
   $("#job-status").textContent = s.status;
   $("#job-status").className = `badge ${s.status}`;
   $("#job-bar").style.width = `${p.percent ?? 0}%`;
-  $("#job-progress").textContent = s.status === "training"
+  $("#job-progress").textContent = s.status === "training" && p.matched
+    ? `estimating correspondences · pair ${p.matched[0] + 1} of ${p.matched[1]} · attempt ${s.attempts}`
+    : s.status === "training"
     ? `${p.phase} · step ${p.step} · ${(p.percent ?? 0).toFixed(1)}% · ${fmtEta(p.eta_s)} · attempt ${s.attempts}`
     : s.status === "ready" ? `trained in ${(s.train_seconds ?? 0).toFixed(0)} s (${p.step ?? "?"} steps)`
     : `${s.status}${s.attempts ? ` · attempt ${s.attempts}` : ""}`;
   $("#job-error").textContent = plainError(s.status, s.error);
   $("#job-cancel").hidden = !["queued", "training"].includes(s.status);
   $("#job-model").hidden = s.status !== "ready";
-  $("#job-model").href = `/sequences/${s.id}/model`;
+  $("#job-matches").textContent = s.matches ? "matches: " + s.matches.map((m) =>
+    `${m.pair}→${m.pair + 1} ${m.origin}${m.count ? ` ${m.count.toLocaleString("en")}` : ""}` +
+    (m.mean_confidence != null ? ` (confidence ${m.mean_confidence.toFixed(2)})` : "")).join(" · ") : "";
+  // Without matches the flow does not carry points: only the implicit mesh is offered.
+  const unmatched = (s.matches || []).some((m) => m.origin === "none");
+  for (const opt of $("#kind").options) {
+    opt.disabled = unmatched && opt.value !== "mesh";
+    opt.title = opt.disabled ? "a pair was trained without correspondences" : "";
+  }
+  if (unmatched) $("#kind").value = "mesh";
   drawCurve(p.curve || []);
   const tbody = $("#keyframes tbody");
   tbody.replaceChildren(...s.keyframes.map((k, i) => {
