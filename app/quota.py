@@ -19,6 +19,7 @@ class UploadQuota:
         self.clock = clock
         self._sent: dict[str, deque[tuple[float, int]]] = {}
         self._lock = threading.Lock()
+        self._swept = clock()
 
     def admit(self, client: str, size: int) -> float | None:
         """Record ``size`` bytes for ``client``; or, over quota, the seconds until it fits."""
@@ -26,6 +27,8 @@ class UploadQuota:
             return None
         now = self.clock()
         with self._lock:
+            if now - self._swept >= WINDOW_S:
+                self._sweep(now)
             window = self._sent.setdefault(client, deque())
             while window and window[0][0] <= now - WINDOW_S:
                 window.popleft()
@@ -43,3 +46,12 @@ class UploadQuota:
                     wait = t + WINDOW_S - now
                     break
             return max(wait, 1.0)
+
+    def _sweep(self, now: float) -> None:
+        """Forget clients with nothing left in their window (one entry per address otherwise)."""
+        for client in [c for c, w in self._sent.items() if not w or w[-1][0] <= now - WINDOW_S]:
+            del self._sent[client]
+        self._swept = now
+
+    def __len__(self) -> int:
+        return len(self._sent)

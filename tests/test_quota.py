@@ -32,3 +32,14 @@ def test_an_upload_larger_than_the_whole_quota_is_told_to_wait_a_full_window():
 def test_zero_means_no_limit():
     q = UploadQuota(0, Clock())
     assert all(q.admit("a", 10**12) is None for _ in range(3))
+
+
+def test_clients_whose_window_is_empty_are_forgotten():
+    clock = Clock()
+    q = UploadQuota(100, clock)
+    for i in range(1000):  # a thousand addresses, each seen once
+        q.admit(f"10.0.{i // 256}.{i % 256}", 10)
+    assert len(q) == 1000
+    clock.now += WINDOW_S + 1
+    assert q.admit("10.9.9.9", 10) is None
+    assert len(q) == 1
