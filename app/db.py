@@ -7,9 +7,10 @@ says.
 
 from __future__ import annotations
 
+import os
+import threading
 import uuid
 from datetime import datetime, timezone
-from functools import lru_cache
 
 from sqlalchemy import (JSON, Boolean, DateTime, Float, ForeignKey, Integer, LargeBinary,
                         MetaData, String, Text, create_engine, event)
@@ -98,9 +99,28 @@ def make_engine(url: str) -> Engine:
     return create_engine(url, pool_pre_ping=True)
 
 
-@lru_cache
+_ENGINES: dict[str, Engine] = {}
+_ENGINES_LOCK = threading.Lock()
+
+
 def engine_for(url: str) -> Engine:
-    return make_engine(url)
+    """One engine (one pool) per database URL and process."""
+    with _ENGINES_LOCK:
+        if url not in _ENGINES:
+            _ENGINES[url] = make_engine(url)
+        return _ENGINES[url]
+
+
+def _leave_parent_connections() -> None:
+    # A forked child (a Celery pool process) inherits its parent's pooled sockets, and the
+    # parent's reaper keeps using them: two processes on one socket corrupt both sessions
+    # (seen: "can't change 'autocommit' now: connection in transaction status INTRANS" in a
+    # child's checkpoint write). The child starts a new pool and leaves the old one untouched.
+    for engine in _ENGINES.values():
+        engine.dispose(close=False)
+
+
+os.register_at_fork(after_in_child=_leave_parent_connections)
 
 
 def session_factory(url: str) -> sessionmaker:

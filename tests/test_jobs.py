@@ -76,3 +76,23 @@ def test_a_heartbeat_between_the_reapers_read_and_write_wins(store):
     assert fired and resent == []
     assert _status(store, sid) == "training"
     assert store.finish(sid, "w1", "ready") and _status(store, sid) == "ready"
+
+
+def _backend_pid() -> int:
+    from sqlalchemy import text
+
+    from app.db import engine_for
+    with engine_for(POSTGRES_URL).connect() as conn:
+        return conn.execute(text("SELECT pg_backend_pid()")).scalar_one()
+
+
+@pytest.mark.skipif(not postgres_available(), reason="PostgreSQL on 127.0.0.1:5432 is needed")
+def test_a_forked_process_gets_its_own_database_connections():
+    # Celery's pool processes are forked from a parent whose reaper keeps its connections
+    # busy; a child must never talk through one of them.
+    import multiprocessing
+    parent = _backend_pid()  # that connection now waits in the parent's pool
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        child = pool.apply(_backend_pid)
+    assert child != parent
+    assert _backend_pid() == parent  # and the parent's own connection still works

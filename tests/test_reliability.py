@@ -273,4 +273,4 @@ def test_redis_killed_and_restarted_with_jobs_queued_and_one_running_loses_none(
         svc.stop()
         broker.kill()
     assert queued == ["queued", "queued"]
-    assert [f["status"] for f in finals] == ["ready"] * 3, finals
+    assert [f["status"] for f in finals] == ["ready"] * 3, [f["error"] for f in finals]
