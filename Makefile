@@ -3,13 +3,17 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test install bench demo
+.PHONY: run test install install-dev bench demo
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
+# The service's own dependencies; the tests and benchmarks add the dev extras.
 install: $(BIN)/python
+	$(BIN)/pip install -q -e .
+
+install-dev: $(BIN)/python
 	$(BIN)/pip install -q -e '.[dev]'
 
 # Install, migrate and start the embedded service (API + worker, SQLite, no servers to run).
@@ -20,10 +24,10 @@ run: install
 demo: install
 	$(BIN)/python -m bench.demo --out demo-out
 
-test: install
+test: install-dev
 	bash scripts/ensure-services.sh
 	bash scripts/ensure-chromium.sh
 	$(BIN)/python -m pytest
 
-bench: install
+bench: install-dev
 	$(BIN)/python -m bench.quality

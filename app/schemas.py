@@ -41,7 +41,8 @@ class SequenceOut(BaseModel):
     attempts: int
     error: str | None
     cancel_requested: bool
-    train_seconds: float | None
+    train_seconds: float | None = Field(
+        description="wall time of the attempt that finished, matching and set-up included")
     matches: list[PairMatchesOut] | None = Field(
         description="per pair, what training used (set once ready); a pair with origin none "
                     "serves implicit meshes only")
