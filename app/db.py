@@ -112,6 +112,8 @@ def engine_for(url: str) -> Engine:
 
 
 def _leave_parent_connections() -> None:
+    global _ENGINES_LOCK
+    _ENGINES_LOCK = threading.Lock()  # another thread may have held it at the fork
     # A forked child (a Celery pool process) inherits its parent's pooled sockets, and the
     # parent's reaper keeps using them: two processes on one socket corrupt both sessions
     # (seen: "can't change 'autocommit' now: connection in transaction status INTRANS" in a

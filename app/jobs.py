@@ -142,11 +142,12 @@ class JobStore:
                         f"each time (killed, out of memory, or crashed)"))
                 else:
                     values = dict(status="queued")
-                # Conditional, like every transition: a heartbeat or a finish that committed
-                # since the SELECT above wins, and the row is left alone.
+                # Conditional, like every transition: a heartbeat, finish or cancel that
+                # committed since the SELECT above wins, and the row waits for the next round.
                 res = s.execute(update(SequenceRow).where(
                     SequenceRow.id == sid, SequenceRow.status == "training",
-                    SequenceRow.lease_until < now).values(
+                    SequenceRow.lease_until < now, SequenceRow.attempts == attempts,
+                    SequenceRow.cancel_requested.is_(bool(cancel_requested))).values(
                     lease_until=None, updated_at=now, version=SequenceRow.version + 1,
                     **values))
                 if res.rowcount == 1 and values["status"] == "queued":

@@ -39,7 +39,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def limit_body(request: Request, call_next):
         # Refuse oversized bodies before reading them, as problem+json (not plain text).
         length = request.headers.get("content-length")
-        if length is None and "transfer-encoding" in request.headers:
+        if length is None and "transfer-encoding" in request.headers and \
+                request.method in ("POST", "PUT", "PATCH"):
             # A chunked body has no size to check up front: the limit and the quota would not
             # see it, so ask for the length (clients send it for any file upload).
             return problems.problem_response(

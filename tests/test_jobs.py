@@ -78,6 +78,26 @@ def test_a_heartbeat_between_the_reapers_read_and_write_wins(store):
     assert store.finish(sid, "w1", "ready") and _status(store, sid) == "ready"
 
 
+def test_a_cancel_between_the_reapers_read_and_write_is_not_lost(store):
+    sid = _expired_training_job(store)
+    engine = store.sessions.kw["bind"]
+    fired = []
+
+    def cancel_first(conn, cursor, statement, *args):
+        if not fired and statement.lstrip().upper().startswith("UPDATE SEQUENCES"):
+            fired.append(True)
+            assert store.request_cancel(sid) == "training"  # asked of the running job
+
+    event.listen(engine, "before_cursor_execute", cancel_first)
+    try:
+        assert store.reap(max_attempts=3, requeue_after_s=3600) == []
+    finally:
+        event.remove(engine, "before_cursor_execute", cancel_first)
+    assert fired and _status(store, sid) == "training"  # not re-queued with the cancel set
+    assert store.reap(max_attempts=3, requeue_after_s=3600) == []
+    assert _status(store, sid) == "cancelled"  # the next round honours it
+
+
 def _backend_pid() -> int:
     from sqlalchemy import text
 

@@ -102,6 +102,9 @@ def test_a_sequence_stored_before_a_migration_survives_it_both_ways(tmp_path):
             "INSERT INTO sequences (id, status, created_at, updated_at, times, options, "
             "keyframes, progress, attempts, cancel_requested, version) VALUES "
             "(:id, :status, :t, :t, :times, :json, :keyframes, :json, 1, 0, 1)"), row)
+        conn.execute(text("INSERT INTO blobs (sequence_id, name, data, size, created_at) "
+                          "VALUES ('old', 'model', :data, 5, :t)"),
+                     {"data": b"bytes", "t": row["t"]})
     svc.migrate()
     with engine.connect() as conn:
         assert conn.execute(text("SELECT status, matches FROM sequences")).all() == \
@@ -110,6 +113,8 @@ def test_a_sequence_stored_before_a_migration_survives_it_both_ways(tmp_path):
     with engine.connect() as conn:
         assert conn.execute(text("SELECT id, times FROM sequences")).all() == \
             [("old", "[0.0, 1.0]")]
+        # A table rebuilt by batch mode must not take its children with it.
+        assert conn.execute(text("SELECT name, data FROM blobs")).all() == [("model", b"bytes")]
     engine.dispose()
 
 

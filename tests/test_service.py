@@ -122,6 +122,23 @@ def test_bad_frame_requests_are_problems(service, trained, params, status, text)
         assert text in r.json()["detail"]
 
 
+def test_a_pair_without_correspondences_gets_estimated_ones(service):
+    # The user path with nothing but two meshes: the worker estimates, reports and trains.
+    with service.client() as c:
+        r = upload(c, sphere_files(0.05), json.dumps({"options": {"preset": "draft",
+                                                                  "budget_s": 3}}))
+        assert r.status_code == 202, r.text
+        body = wait_status(c, r.json()["id"], {"ready", "failed"})
+        assert body["status"] == "ready", body
+        (record,) = body["matches"]
+        assert record["origin"] == "estimated" and record["count"] > 50
+        assert 0.0 < record["mean_confidence"] <= 1.0
+        assert all(loss > 0 for _, loss in body["progress"]["curve"])  # no matching-phase zeros
+        points = c.get(f"/sequences/{body['id']}/frame", params={"t": 0.5, "kind": "points",
+                                                                 "format": "npy"})
+        assert points.status_code == 200 and npy(points.content).shape == (162, 3)
+
+
 def test_a_pair_can_be_trained_without_matches(service):
     # Bare point clouds the estimator refuses can still be interpolated by φ alone.
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices

@@ -14,7 +14,7 @@ import time
 from typing import Callable, TypeVar
 
 from celery.exceptions import SoftTimeLimitExceeded
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import IntegrityError, OperationalError
 
 from app import jobs
 from app.db import session_factory
@@ -84,10 +84,11 @@ def run_training(sequence_id: str, worker: str) -> str:
         if now - last[0] < settings.heartbeat_s and p.fraction < 1.0:
             return False
         last[0] = now
-        curve.append([p.step, float(f"{p.losses.get('total', 0.0):.4g}")])
-        if len(curve) > CURVE_POINTS:
-            del curve[1::2]  # keep the whole run at half the density
-        latest["curve"] = list(curve)
+        if "total" in p.losses:  # none while matching (a zero would skew the log plot)
+            curve.append([p.step, float(f"{p.losses['total']:.4g}")])
+            if len(curve) > CURVE_POINTS:
+                del curve[1::2]  # keep the whole run at half the density
+            latest["curve"] = list(curve)
         return _skip_if_unreachable(
             lambda: store.heartbeat(sequence_id, worker, settings.lease_s, dict(latest)),
             False, "heartbeat")
@@ -127,8 +128,12 @@ def run_training(sequence_id: str, worker: str) -> str:
     train_seconds = time.perf_counter() - t0
     model = artifact.dumps(result.model)
     done = dict(latest, phase="done", percent=100.0, eta_s=0.0)
-    _retry_until_reachable(lambda: store.put_blob(sequence_id, MODEL, model), "model write",
-                           settings.db_retry_s)
+    try:
+        _retry_until_reachable(lambda: store.put_blob(sequence_id, MODEL, model), "model write",
+                               settings.db_retry_s)
+    except IntegrityError:  # the sequence was deleted while it trained
+        log.warning("sequence %s was deleted while training; its model is dropped", sequence_id)
+        return "superseded"
     matches = [m.to_dict() for m in result.matches]
     finished = _retry_until_reachable(
         lambda: store.finish(sequence_id, worker, "ready", progress=done,

@@ -351,7 +351,10 @@ const viewer = (() => {
     init();
     seq = s; framed = false; frames.clear();
     $("#viewer").dataset.loaded = "false";
-    const [lo, hi] = s.extrapolation;
+    // Extrapolation carries the end mesh with V: not past an end pair trained without matches.
+    const unmatched = new Set((s.matches || []).filter((m) => m.origin === "none").map((m) => m.pair));
+    const lo = unmatched.has(0) ? s.times[0] : s.extrapolation[0];
+    const hi = unmatched.has(s.times.length - 2) ? s.times.at(-1) : s.extrapolation[1];
     slider.min = lo; slider.max = hi; slider.step = (hi - lo) / 500; slider.value = s.times[0];
     slider.disabled = false; $("#play").disabled = false;
     const band = $("#keys-band");
