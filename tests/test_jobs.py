@@ -56,44 +56,41 @@ def test_out_of_attempts_the_job_fails_with_a_reason(store):
     assert row.status == "failed" and "gave up after 1 attempts" in row.error
 
 
+def _reap_with(store: JobStore, meanwhile) -> list[str]:
+    """Reap, running ``meanwhile()`` after the reaper's read and before its first write."""
+    engine = store.sessions.kw["bind"]
+    fired = []
+
+    def first_update(conn, cursor, statement, *args):
+        if not fired and statement.lstrip().upper().startswith("UPDATE SEQUENCES"):
+            fired.append(True)
+            meanwhile()
+
+    event.listen(engine, "before_cursor_execute", first_update)
+    try:
+        resent = store.reap(max_attempts=3, requeue_after_s=3600)
+    finally:
+        event.remove(engine, "before_cursor_execute", first_update)
+    assert fired, "the reaper wrote nothing"
+    return resent
+
+
 def test_a_heartbeat_between_the_reapers_read_and_write_wins(store):
     # The worker renews its lease after the reaper has read the row as expired and before it
     # writes: the job must stay with that worker, not go back to the queue.
     sid = _expired_training_job(store)
-    engine = store.sessions.kw["bind"]
-    fired = []
-
-    def renew_first(conn, cursor, statement, *args):
-        if not fired and statement.lstrip().upper().startswith("UPDATE SEQUENCES"):
-            fired.append(True)
-            assert store.heartbeat(sid, "w1", lease_s=600.0, progress={"step": 5}) is False
-
-    event.listen(engine, "before_cursor_execute", renew_first)
-    try:
-        resent = store.reap(max_attempts=3, requeue_after_s=3600)
-    finally:
-        event.remove(engine, "before_cursor_execute", renew_first)
-    assert fired and resent == []
-    assert _status(store, sid) == "training"
+    renewed = []
+    assert _reap_with(store, lambda: renewed.append(
+        store.heartbeat(sid, "w1", lease_s=600.0, progress={"step": 5}))) == []
+    assert renewed == [False] and _status(store, sid) == "training"
     assert store.finish(sid, "w1", "ready") and _status(store, sid) == "ready"
 
 
 def test_a_cancel_between_the_reapers_read_and_write_is_not_lost(store):
     sid = _expired_training_job(store)
-    engine = store.sessions.kw["bind"]
-    fired = []
-
-    def cancel_first(conn, cursor, statement, *args):
-        if not fired and statement.lstrip().upper().startswith("UPDATE SEQUENCES"):
-            fired.append(True)
-            assert store.request_cancel(sid) == "training"  # asked of the running job
-
-    event.listen(engine, "before_cursor_execute", cancel_first)
-    try:
-        assert store.reap(max_attempts=3, requeue_after_s=3600) == []
-    finally:
-        event.remove(engine, "before_cursor_execute", cancel_first)
-    assert fired and _status(store, sid) == "training"  # not re-queued with the cancel set
+    asked = []
+    assert _reap_with(store, lambda: asked.append(store.request_cancel(sid))) == []
+    assert asked == ["training"] and _status(store, sid) == "training"  # not re-queued
     assert store.reap(max_attempts=3, requeue_after_s=3600) == []
     assert _status(store, sid) == "cancelled"  # the next round honours it
 
