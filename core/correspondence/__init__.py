@@ -51,7 +51,6 @@ def resolve_correspondences(seq: Sequence, seed: int = 0,
     return Sequence(seq.keyframes, seq.times, corr)
 
 
-
 @dataclass(frozen=True)
 class PairMatches:
     """What one pair was trained with: where its matches came from and how many there were."""
