@@ -15,12 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .advect import UnmatchedPairs, advect
+from .advect import advect
 from .meshing import implicit_mesh
 from .model import ShapeModel
 
 KINDS = ("mesh", "points", "advected")
-__all__ = ["KINDS", "Frame", "UnmatchedPairs", "deform", "frame_at"]
 
 
 @dataclass
