@@ -81,6 +81,10 @@ class WorkerRow(Base):
 
     name: Mapped[str] = mapped_column(String(200), primary_key=True)
     seen_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    # Set while a job handed to this worker has not been claimed in time (a stuck pool process).
+    stalled_since: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    reaper_errors: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    last_error: Mapped[str | None] = mapped_column(Text, nullable=True)
 
 
 def make_engine(url: str) -> Engine:

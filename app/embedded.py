@@ -6,11 +6,18 @@ the reaper make up for what the filesystem broker cannot do (redeliver a killed 
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
+from typing import Callable
+
+log = logging.getLogger(__name__)
 
 
 def prepare_environment(data_dir: str | Path) -> Path:
@@ -35,24 +42,103 @@ def start_worker(concurrency: int = 1) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
            "--loglevel", "WARNING", "--queues", "train", "--concurrency", str(concurrency),
            "--pool", "prefork"]
-    return subprocess.Popen(cmd, env=dict(os.environ))
+    # Its own process group: stopping it reaches its pool processes and its reaper too.
+    return subprocess.Popen(cmd, env=dict(os.environ), start_new_session=True)
+
+
+class WorkerSupervisor:
+    """Keeps the embedded worker running: a worker that dies is started again, with backoff.
+
+    Without it a killed worker meant no job ran again until a person restarted the service
+    (and the dead process was left a zombie).
+    """
+
+    def __init__(self, start: Callable[[], subprocess.Popen] = start_worker,
+                 backoff_s: tuple[float, ...] = (1, 2, 5, 10, 30), healthy_after_s: float = 60,
+                 poll_s: float = 0.5) -> None:
+        self._start, self.backoff_s, self.healthy_after_s = start, backoff_s, healthy_after_s
+        self.poll_s = poll_s
+        self.restarts = 0
+        self.last_exit: int | None = None
+        self.restart_at: float | None = None  # monotonic time of the next start, while down
+        self._failures = 0
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self.process = self._start()
+        self._started = time.monotonic()
+        self._thread = threading.Thread(target=self._watch, daemon=True,
+                                        name="fourdeform-worker-supervisor")
+        self._thread.start()
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self.poll_s):
+            with self._lock:
+                if self.restart_at is None:
+                    code = self.process.poll()  # also reaps the dead process (no zombie)
+                    if code is None:
+                        if time.monotonic() - self._started > self.healthy_after_s:
+                            self._failures = 0
+                        continue
+                    self.last_exit = code
+                    delay = self.backoff_s[min(self._failures, len(self.backoff_s) - 1)]
+                    self._failures += 1
+                    self.restart_at = time.monotonic() + delay
+                    log.error("fourdeform: the worker exited (%s); starting it again in %g s",
+                              _exit_text(code), delay)
+                elif time.monotonic() >= self.restart_at:
+                    self.process = self._start()
+                    self._started = time.monotonic()
+                    self.restart_at = None
+                    self.restarts += 1
+                    log.warning("fourdeform: worker started again (restart %d)", self.restarts)
+
+    def describe(self) -> str:
+        """"ok" while the worker process runs; otherwise what happened and what comes next."""
+        with self._lock:
+            if self.restart_at is not None:
+                wait = max(0.0, self.restart_at - time.monotonic())
+                return (f"restarting: the worker exited ({_exit_text(self.last_exit)}); "
+                        f"next start in {wait:.0f} s")
+            return "ok"
+
+    def stop(self, timeout_s: float = 20) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        with self._lock:
+            proc = self.process
+        if proc.poll() is not None:
+            return
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=timeout_s)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=5)
+
+
+def _exit_text(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    return f"exit code {code}"
 
 
 def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdeform-data") -> int:
     import uvicorn
 
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(message)s")
     data = prepare_environment(data_dir)
     migrate()
-    worker = start_worker()
+    supervisor = WorkerSupervisor()
     print(f"fourdeform: data in {data}; API on http://{host}:{port}/ (docs at /docs)",
           flush=True)
     try:
         from .main import create_app
-        uvicorn.run(create_app(), host=host, port=port, log_level="warning")
+        app = create_app()
+        app.state.worker_supervisor = supervisor
+        uvicorn.run(app, host=host, port=port, log_level="warning")
     finally:
-        worker.send_signal(signal.SIGTERM)
-        try:
-            worker.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            worker.kill()
+        supervisor.stop()
     return 0

@@ -11,12 +11,20 @@ redelivery, the reaper's re-send) cannot both train: the second claim matches no
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import timedelta
+from datetime import datetime, timedelta
 
-from sqlalchemy import delete, select, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import sessionmaker
 
-from .db import BlobRow, SequenceRow, WorkerRow, utcnow
+from .db import BlobRow, SequenceRow, WorkerRow, session_factory, utcnow
+
+
+@dataclass
+class WorkerHealth:
+    live: int              # workers whose reaper reported within the window
+    stalled: int           # of those, how many hold a job they could not start in time
+    reaper_errors: int     # errors their reapers logged, summed
+    last_error: str | None
 
 
 @dataclass
@@ -35,11 +43,28 @@ class JobStore:
     # --- blobs -------------------------------------------------------------------------------
     def put_blob(self, sequence_id: str, name: str, data: bytes) -> None:
         with self.sessions.begin() as s:
-            row = s.get(BlobRow, (sequence_id, name))
-            if row is None:
-                s.add(BlobRow(sequence_id=sequence_id, name=name, data=data, size=len(data)))
-            else:
-                row.data, row.size, row.created_at = data, len(data), utcnow()
+            self._put(s, sequence_id, name, data)
+
+    @staticmethod
+    def _put(s, sequence_id: str, name: str, data: bytes) -> None:
+        row = s.get(BlobRow, (sequence_id, name))
+        if row is None:
+            s.add(BlobRow(sequence_id=sequence_id, name=name, data=data, size=len(data)))
+        else:
+            row.data, row.size, row.created_at = data, len(data), utcnow()
+
+    def put_checkpoint(self, sequence_id: str, worker: str, name: str, data: bytes) -> bool:
+        """Store a blob only while ``worker`` holds the job; False if it no longer does."""
+        with self.sessions.begin() as s:
+            # A no-op UPDATE takes the row's write lock until commit, so no claim by another
+            # worker can slip in between the check and the write.
+            res = s.execute(update(SequenceRow).where(
+                SequenceRow.id == sequence_id, SequenceRow.worker == worker,
+                SequenceRow.status == "training").values(lease_until=SequenceRow.lease_until))
+            if res.rowcount != 1:
+                return False
+            self._put(s, sequence_id, name, data)
+            return True
 
     def get_blob(self, sequence_id: str, name: str) -> bytes | None:
         with self.sessions() as s:
@@ -121,14 +146,17 @@ class JobStore:
             return res.rowcount == 1
 
     # --- the reaper ----------------------------------------------------------------------------
-    def reap(self, max_attempts: int, requeue_after_s: float) -> list[str]:
+    def reap(self, max_attempts: int, requeue_after_s: float, in_broker: int = 0) -> list[str]:
         """Re-queue jobs whose lease expired; fail those out of attempts.
 
-        Returns the ids to (re)send to the broker: expired ones, and queued ones nobody has
-        touched for ``requeue_after_s`` (a broker that lost the message).
+        Returns the ids to (re)send to the broker: expired ones first, then queued ones nobody
+        has touched for ``requeue_after_s`` (a broker that lost the message), but never more
+        than the broker is short: ``in_broker`` messages wait there already, so at most
+        (queued jobs − in_broker) are sent. Re-sending every stale job on every round piled
+        up hundreds of copies behind a stuck worker.
         """
         now = utcnow()
-        resend: list[str] = []
+        requeued: list[str] = []
         with self.sessions.begin() as s:
             expired = s.execute(select(SequenceRow.id, SequenceRow.cancel_requested,
                                        SequenceRow.attempts).where(
@@ -151,11 +179,18 @@ class JobStore:
                     lease_until=None, updated_at=now, version=SequenceRow.version + 1,
                     **values))
                 if res.rowcount == 1 and values["status"] == "queued":
-                    resend.append(sid)
+                    requeued.append(sid)
+            queued = s.scalar(select(func.count()).select_from(SequenceRow).where(
+                SequenceRow.status == "queued")) or 0
+            room = max(0, queued - in_broker)
+            resend = requeued[:room]
             cutoff = now - timedelta(seconds=requeue_after_s)
             stale = s.scalars(select(SequenceRow.id).where(
-                SequenceRow.status == "queued", SequenceRow.updated_at < cutoff)).all()
+                SequenceRow.status == "queued", SequenceRow.updated_at < cutoff)
+                .order_by(SequenceRow.updated_at)).all()
             for sid in stale:
+                if len(resend) >= room:
+                    break
                 res = s.execute(update(SequenceRow).where(
                     SequenceRow.id == sid, SequenceRow.status == "queued",
                     SequenceRow.updated_at < cutoff).values(updated_at=now))
@@ -163,16 +198,38 @@ class JobStore:
                     resend.append(sid)
         return resend
 
-    def worker_seen(self, name: str) -> None:
+    def worker_report(self, name: str, stalled_since: datetime | None = None,
+                      reaper_errors: int = 0, last_error: str | None = None) -> None:
+        """The reaper's heartbeat for its worker: alive now, and how healthy."""
         with self.sessions.begin() as s:
             row = s.get(WorkerRow, name)
             if row is None:
-                s.add(WorkerRow(name=name, seen_at=utcnow()))
-            else:
-                row.seen_at = utcnow()
+                row = WorkerRow(name=name)
+                s.add(row)
+            row.seen_at = utcnow()
+            row.stalled_since, row.reaper_errors, row.last_error = (
+                stalled_since, reaper_errors, last_error)
 
-    def live_workers(self, within_s: float) -> int:
+    def worker_health(self, within_s: float) -> WorkerHealth:
         with self.sessions() as s:
             cutoff = utcnow() - timedelta(seconds=within_s)
-            return len(s.scalars(select(WorkerRow.name).where(WorkerRow.seen_at >= cutoff)).all())
+            rows = s.scalars(select(WorkerRow).where(WorkerRow.seen_at >= cutoff)).all()
+            return WorkerHealth(
+                live=len(rows), stalled=sum(r.stalled_since is not None for r in rows),
+                reaper_errors=sum(r.reaper_errors or 0 for r in rows),
+                last_error=next((r.last_error for r in rows if r.last_error), None))
 
+    def unclaimed(self, received: dict[str, datetime]) -> list[str]:
+        """Of the jobs handed to a worker (id → when), those still queued and not claimed
+        since: a worker that received a message and never claimed its row."""
+        if not received:
+            return []
+        with self.sessions() as s:
+            rows = s.execute(select(SequenceRow.id, SequenceRow.status, SequenceRow.started_at)
+                             .where(SequenceRow.id.in_(list(received)))).all()
+        return [sid for sid, status, started in rows
+                if status == "queued" and (started is None or started < received[sid])]
+
+
+def job_store(database_url: str) -> JobStore:
+    return JobStore(session_factory(database_url))

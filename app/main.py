@@ -10,9 +10,8 @@ from fastapi.staticfiles import StaticFiles
 
 from . import problems
 from .cache import LRU
-from .db import session_factory
 from .deps import require_api_key
-from .jobs import JobStore
+from .jobs import job_store
 from .quota import UploadQuota
 from .routes import frames, health, sequences
 from .settings import Settings, get_settings
@@ -28,7 +27,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     app = FastAPI(title="fourdeform", version="0.1.0", description=DESCRIPTION)
     app.state.settings = settings
-    app.state.store = JobStore(session_factory(settings.resolved_database_url()))
+    app.state.store = job_store(settings.resolved_database_url())
     app.state.models = LRU(settings.model_cache_entries)
     app.state.frames = LRU(settings.frame_cache_entries)
     problems.install(app)

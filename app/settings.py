@@ -34,6 +34,9 @@ class Settings(BaseSettings):
     db_retry_s: float = 120.0        # a worker keeps retrying a finished job's write this long
     reaper_interval_s: float = 10.0
     requeue_after_s: float = 120.0   # a queued job untouched this long is sent again
+    job_start_timeout_s: float = Field(
+        120.0, description="a job handed to a worker must be claimed within this; otherwise "
+                           "the worker is marked stalled and its pool processes replaced")
     train_time_limit_s: float = 4200.0  # the largest budget_s (3600) + set-up and matching
     frame_cache_entries: int = 256
     model_cache_entries: int = 8

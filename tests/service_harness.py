@@ -127,6 +127,19 @@ class Service:
         return httpx.Client(base_url=self.url, timeout=120, **kw)
 
 
+def pool_processes(worker_pid: int) -> list[int]:
+    """The worker's Celery pool processes (its children, less its reaper process)."""
+    from worker.reaper import children
+    return [p for p in children(worker_pid) if b"worker.reaper" not in _cmdline(p)]
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
 def draft_manifest(budget_s: float) -> str:
     """A manifest for a quick draft training of a same-vertex-order pair."""
     return json.dumps({"correspondences": "same_order",

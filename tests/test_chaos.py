@@ -13,22 +13,18 @@ from pathlib import Path
 
 import pytest
 
-from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, postgres_available,
-                             redis_available, sphere_files, upload, wait_status)
+from conftest import needs
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, pool_processes,
+                             sphere_files, upload, wait_status)
 
 pytestmark = pytest.mark.slow
 MANIFEST = draft_manifest(10)
-
-
-def _pool_children(pid: int) -> list[int]:
-    path = Path(f"/proc/{pid}/task/{pid}/children")
-    return [int(x) for x in path.read_text().split()] if path.exists() else []
+KILLS = int(os.environ.get("FOURDEFORM_CHAOS_KILLS", "10"))
 
 
 def _service(tmp_path: Path, backend: str, **settings) -> Service:
     if backend == "redis":
-        if not (postgres_available() and redis_available()):
-            pytest.skip("PostgreSQL and Redis on 127.0.0.1 are needed")
+        needs("postgres", "redis")
         from test_service import _reset_postgres, _reset_redis
         _reset_postgres()
         _reset_redis()
@@ -52,8 +48,8 @@ def test_repeated_kills_lose_no_job(tmp_path, backend):
                 training = [s for s in states if s["status"] == "training"
                             and s["progress"].get("elapsed_s", 0) > 3]
                 if training and time.time() - last_kill > 4:
-                    if sum(kills.values()) % 2 == 0 and _pool_children(svc.worker.pid):
-                        for child in _pool_children(svc.worker.pid):
+                    if sum(kills.values()) % 2 == 0 and pool_processes(svc.worker.pid):
+                        for child in pool_processes(svc.worker.pid):
                             os.kill(child, signal.SIGKILL)
                         kills["pool child"] += 1
                     else:
@@ -74,6 +70,49 @@ def test_repeated_kills_lose_no_job(tmp_path, backend):
           f"attempts {attempts}")
     assert sum(kills.values()) >= 5
     assert finished == len(ids), finals
+
+
+def test_killing_the_pool_process_again_and_again_stalls_no_job(tmp_path):
+    # The deadlock this guards against: a pool process forked while another thread of the
+    # worker held an import lock waited for it for ever, and every job queued behind it.
+    svc = _service(tmp_path, "redis", max_attempts=30)
+    svc.start()
+    import redis
+    broker = redis.Redis.from_url(REDIS_URL)
+    kills, waits, deepest = 0, [], 0
+    try:
+        with svc.client() as c:
+            ids = [upload(c, sphere_files(0.1 * (i + 1)), MANIFEST).json()["id"]
+                   for i in range(3)]
+            deadline = time.time() + 600
+            killed_at = time.time()
+            while kills < KILLS and time.time() < deadline:
+                deepest = max(deepest, broker.llen("train"))
+                states = [c.get(f"/sequences/{i}").json() for i in ids]
+                running = [s for s in states if s["status"] == "training"
+                           and s["progress"].get("elapsed_s", 0) > 1]
+                if running:
+                    waits.append(time.time() - killed_at)  # kill to the next job training
+                    for child in pool_processes(svc.worker.pid):
+                        os.kill(child, signal.SIGKILL)
+                    kills += 1
+                    killed_at = time.time()
+                    time.sleep(1)
+                elif time.time() - killed_at > 60:
+                    raise AssertionError(f"no job trained for 60 s after kill {kills}: {states}")
+                if all(s["status"] == "ready" for s in states):
+                    break
+                time.sleep(0.2)
+            finals = [wait_status(c, i, {"ready", "failed", "cancelled"}, timeout=600)
+                      for i in ids]
+    finally:
+        svc.stop()
+    print(f"\n[redis] pool process killed {kills} times; kill to next training "
+          f"{max(waits[1:], default=0):.1f} s at most; deepest queue {deepest}; "
+          f"attempts {[f['attempts'] for f in finals]}")
+    assert kills >= min(KILLS, 8)
+    assert all(f["status"] == "ready" for f in finals), finals
+    assert deepest <= len(ids), f"{deepest} messages queued for {len(ids)} jobs"
 
 
 def test_poison_job_stops_after_max_attempts(tmp_path):

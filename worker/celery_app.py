@@ -1,18 +1,21 @@
 """The Celery application, configured from the one settings object.
 
-No torch work happens in the parent process: with torch 2.13 CPU a parallel op before fork()
-makes the forked pool child hang on its first parallel op. Threads are set per child in
-``worker_process_init``; the reaper runs in the parent as a plain thread (no torch).
+The parent process stays single-threaded and does no torch work. It forks a pool process for
+every job, and a fork copies only the calling thread: a lock another thread held at that moment
+(an import lock, a connection pool's mutex) stays locked in the child for ever. So the reaper
+is a process of its own (``worker.reaper``), and torch's threads are set per child in
+``worker_process_init`` (with torch 2.13 CPU a parallel op before fork() hangs the child).
 """
 
 from __future__ import annotations
 
 import os
 import socket
-import threading
+import subprocess
+import sys
 
 from celery import Celery
-from celery.signals import worker_process_init, worker_ready, worker_shutdown
+from celery.signals import task_received, worker_process_init, worker_ready, worker_shutdown
 from kombu import Queue
 
 from app.settings import get_settings
@@ -57,7 +60,7 @@ celery.conf.update(
 )
 
 WORKER_NAME = f"{socket.gethostname()}:{os.getpid()}"
-_stop = threading.Event()
+_reaper: subprocess.Popen | None = None
 
 
 @worker_process_init.connect
@@ -70,26 +73,45 @@ def _init_child(**_kwargs) -> None:
     torch.set_num_interop_threads(1)
 
 
-def reaper_loop(interval_s: float, name: str) -> None:
-    """Heartbeat this worker and re-queue jobs whose lease expired, until stopped."""
-    from worker.service import job_store, reap_once
+def _drop_reaper_pipe() -> None:
+    # A pool process must not keep the reaper's pipe open: the reaper takes the pipe's end of
+    # file for the worker's death. /dev/null takes the descriptor's place, so that the pipe
+    # object's eventual close cannot hit a descriptor the child opened since.
+    if _reaper is not None and _reaper.stdin is not None:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, _reaper.stdin.fileno())
+        os.close(null)
 
-    store = job_store()
-    while not _stop.is_set():
-        try:
-            store.worker_seen(name)
-            reap_once(store)
-        except Exception:  # the database may be briefly away: try again next round
-            pass
-        _stop.wait(interval_s)
+
+os.register_at_fork(after_in_child=_drop_reaper_pipe)
 
 
 @worker_ready.connect
 def _start_reaper(**_kwargs) -> None:
-    threading.Thread(target=reaper_loop, args=(settings.reaper_interval_s, WORKER_NAME),
-                     daemon=True, name="fourdeform-reaper").start()
+    global _reaper
+    # fork+exec in one C call (subprocess), so no lock of this process reaches the reaper.
+    _reaper = subprocess.Popen(
+        [sys.executable, "-m", "worker.reaper", "--worker", WORKER_NAME,
+         "--parent", str(os.getpid())], stdin=subprocess.PIPE)
+    os.set_blocking(_reaper.stdin.fileno(), False)
+
+
+@task_received.connect
+def _tell_reaper(request=None, **_kwargs) -> None:
+    """Hand the reaper the job id of each message, so it can time the job's start."""
+    if _reaper is None or _reaper.stdin is None or request is None or not request.args:
+        return
+    try:
+        os.write(_reaper.stdin.fileno(), f"{request.args[0]}\n".encode())
+    except (BlockingIOError, BrokenPipeError, OSError):
+        pass  # a reaper that is gone or behind misses one start to time, nothing more
 
 
 @worker_shutdown.connect
 def _stop_reaper(**_kwargs) -> None:
-    _stop.set()
+    if _reaper is not None:
+        try:
+            _reaper.stdin.close()
+            _reaper.wait(timeout=10)
+        except Exception:
+            _reaper.kill()

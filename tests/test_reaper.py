@@ -1,0 +1,114 @@
+"""The reaper process's rounds, on a real SQLite database and real processes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from sqlalchemy.orm import sessionmaker
+
+from app.db import Base, SequenceRow, make_engine, utcnow
+from app.jobs import JobStore
+from worker.reaper import Reaper, pool_processes
+
+
+@pytest.fixture
+def store(tmp_path):
+    engine = make_engine(f"sqlite:///{tmp_path / 'jobs.db'}")
+    Base.metadata.create_all(engine)
+    yield JobStore(sessionmaker(engine, expire_on_commit=False))
+    engine.dispose()
+
+
+def _queued(store: JobStore) -> str:
+    with store.sessions.begin() as s:
+        row = SequenceRow(times=[0.0, 1.0], keyframes=[], options={}, progress={})
+        s.add(row)
+    return row.id
+
+
+def _alive(pid: int) -> bool:
+    try:  # a zombie is dead, only not yet waited for by its parent
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def _status(store: JobStore, sid: str) -> str:
+    with store.sessions() as s:
+        return s.get(SequenceRow, sid).status
+
+
+@pytest.fixture
+def parent_with_a_child():
+    """A process with one child, standing in for a Celery worker and its pool process."""
+    proc = subprocess.Popen([sys.executable, "-c",
+                             "import subprocess, time; subprocess.Popen(['sleep', '60']); "
+                             "time.sleep(60)"])
+    deadline = time.time() + 10
+    while not pool_processes(proc.pid) and time.time() < deadline:
+        time.sleep(0.05)
+    yield proc
+    proc.kill()
+    proc.wait()
+
+
+def test_a_job_received_and_not_claimed_in_time_stops_the_stuck_worker(
+        store, parent_with_a_child):
+    worker = parent_with_a_child.pid
+    (child,) = pool_processes(worker)
+    reaper = Reaper(store, "w1", worker, count_queued=lambda: 0, send=lambda sid: None)
+    sid = _queued(store)
+    reaper.took(sid)
+    assert reaper.watch_starts(timeout_s=60) == [] and reaper.stalled_since is None
+    reaper.round(timeout_s=-1)
+    assert reaper.stalled_since is not None
+    assert store.worker_health(within_s=60).stalled == 1  # /readyz says so
+    parent_with_a_child.wait(timeout=10)  # killed, for its supervisor to start a new one
+    deadline = time.time() + 10
+    while _alive(child) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not _alive(child), "the stuck pool process lives on"
+    assert _status(store, sid) == "queued"  # for the next worker's reaper to send again
+
+
+def test_a_claimed_job_is_not_a_stall(store):
+    reaper = Reaper(store, "w1", parent=-1, count_queued=lambda: 0, send=lambda sid: None)
+    sid = _queued(store)
+    reaper.took(sid)
+    store.claim(sid, "w1/x", lease_s=60, max_attempts=3)
+    assert reaper.watch_starts(timeout_s=-1) == [] and reaper.received == {}
+
+
+def test_failed_rounds_are_logged_counted_and_reported_once_the_database_answers(
+        tmp_path, caplog):
+    engine = make_engine(f"sqlite:///{tmp_path / 'late.db'}")  # no tables yet: every query fails
+    store = JobStore(sessionmaker(engine, expire_on_commit=False))
+    reaper = Reaper(store, "w1", parent=-1, count_queued=lambda: 0, send=lambda sid: None)
+    reaper.took("x")
+    reaper.round(timeout_s=60)
+    reaper.round(timeout_s=60)
+    assert reaper.errors == 2 and "OperationalError" in reaper.last_error
+    assert "reaper round failed (2 so far)" in caplog.text
+    Base.metadata.create_all(engine)
+    reaper.round(timeout_s=60)
+    health = store.worker_health(within_s=60)
+    assert (health.live, health.reaper_errors) == (1, 2)
+    assert "OperationalError" in health.last_error
+
+
+def test_reap_sends_what_the_store_says_and_no_more(store):
+    sent: list[str] = []
+    with store.sessions.begin() as s:
+        s.add(SequenceRow(times=[0.0, 1.0], keyframes=[], options={}, progress={},
+                          updated_at=utcnow().replace(year=2000)))
+    waiting = [1]
+    reaper = Reaper(store, "w1", parent=-1, count_queued=lambda: waiting[0], send=sent.append)
+    assert reaper.reap() == [] and sent == []  # its message still waits in the broker
+    waiting[0] = None  # the broker cannot be asked: nothing is sent
+    assert reaper.reap() == [] and sent == []
+    waiting[0] = 0
+    assert len(reaper.reap()) == 1 and len(sent) == 1

@@ -1,0 +1,165 @@
+"""No job stalls: the worker's parent forks from one thread, a stuck pool process is replaced,
+and ``fourdeform serve`` restarts a worker that died. Real processes, real HTTP."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from worker.reaper import children
+
+from conftest import needs
+from service_harness import (POSTGRES_URL, REDIS_URL, ROOT, Service, draft_manifest, free_port,
+                             pool_processes, sphere_files, upload, wait_status)
+
+START_TIMEOUT_S = 4
+
+
+@pytest.fixture(scope="module", params=["embedded", "postgres+redis"])
+def service(request, tmp_path_factory):
+    settings = {"job_start_timeout_s": START_TIMEOUT_S}
+    if request.param == "embedded":
+        svc = Service(tmp_path_factory.mktemp("embedded"), **settings)
+    else:
+        needs("postgres", "redis")
+        from test_service import _reset_postgres, _reset_redis
+        _reset_postgres()
+        _reset_redis()
+        svc = Service(tmp_path_factory.mktemp("prod"), POSTGRES_URL, REDIS_URL, **settings)
+    svc.start()
+    yield svc
+    svc.stop()
+
+
+def _wait_ready(client: httpx.Client, timeout: float = 60) -> dict:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        r = client.get("/readyz")
+        if r.status_code == 200:
+            return r.json()
+        time.sleep(0.3)
+    raise AssertionError(f"never ready: {r.json()}")
+
+
+def _idle_pool_process(worker_pid: int, timeout: float = 60) -> int:
+    """The one pool process, once the same one has waited for work for two seconds (a child
+    that ran the last job is replaced after it: one task per child)."""
+    deadline = time.time() + timeout
+    candidate, since = None, time.time()
+    while time.time() < deadline:
+        pool = pool_processes(worker_pid)
+        if len(pool) != 1 or pool[0] != candidate:
+            candidate, since = (pool[0] if len(pool) == 1 else None), time.time()
+        elif time.time() - since > 2:
+            return candidate
+        time.sleep(0.2)
+    raise AssertionError(f"no single pool process: {pool_processes(worker_pid)}")
+
+
+def test_the_reaper_is_a_process_of_its_own_and_not_a_thread_of_the_worker(service):
+    # A thread of ours in the parent (the reaper used to be one) can hold an import lock at the
+    # fork, and the child then waits for it for ever.
+    with service.client() as c:
+        _wait_ready(c)
+        sid = upload(c, sphere_files(), draft_manifest(2)).json()["id"]
+        assert wait_status(c, sid, {"ready", "failed"})["status"] == "ready"
+    pid = service.worker.pid
+    assert any(b"worker.reaper" in Path(f"/proc/{c}/cmdline").read_bytes()
+               for c in children(pid))
+    if service.env["FOURDEFORM_BROKER_URL"].startswith("redis"):
+        # On Redis, Celery's parent is an event loop: nothing but its main thread may run.
+        # (The filesystem broker has no event loop, so billiard drives its pool from threads.)
+        threads = os.listdir(f"/proc/{pid}/task")
+        assert len(threads) == 1, f"the Celery parent runs {len(threads)} threads"
+
+
+def test_a_worker_whose_pool_never_starts_its_job_is_stopped_and_the_job_survives(service):
+    with service.client() as c:
+        _wait_ready(c)
+        stuck = _idle_pool_process(service.worker.pid)
+        os.kill(stuck, signal.SIGSTOP)  # as good as deadlocked: it takes the job and hangs
+        sid = upload(c, sphere_files(), draft_manifest(2)).json()["id"]
+        said = set()
+        deadline = time.time() + 60
+        while service.worker.poll() is None and time.time() < deadline:
+            said.add(c.get("/readyz").json()["checks"]["worker"].split(":")[0])
+            time.sleep(0.2)
+        assert service.worker.poll() is not None, "the stuck worker was left running"
+        said.add(c.get("/readyz").json()["checks"]["worker"].split(":")[0])
+        assert "stalled" in said, f"/readyz never said the worker was stalled: {said}"
+        assert c.get(f"/sequences/{sid}").json()["status"] == "queued"
+        service.start_worker()  # what fourdeform serve or a container's restart policy does
+        body = wait_status(c, sid, {"ready", "failed"}, timeout=120)
+        health = _wait_ready(c)
+    assert body["status"] == "ready", body
+    assert body["attempts"] == 1  # the stuck process never claimed it
+    assert health["checks"]["worker"] == "ok"
+
+
+def _serve_worker(serve_pid: int, timeout: float = 60) -> int:
+    """The Celery worker that ``fourdeform serve`` started (a child of the serve process)."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        for pid in children(serve_pid):
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+                state = Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0]
+            except OSError:
+                continue
+            if b"celery" in cmd and state != "Z":
+                return pid
+        time.sleep(0.2)
+    raise AssertionError("serve started no worker")
+
+
+def test_serve_restarts_a_killed_worker(tmp_path):
+    port = free_port()
+    env = dict(os.environ, FOURDEFORM_REAPER_INTERVAL_S="1", FOURDEFORM_WORKER_THREADS="1",
+               PYTHONUNBUFFERED="1")
+    for key in ("FOURDEFORM_DATABASE_URL", "FOURDEFORM_BROKER_URL", "FOURDEFORM_DATA_DIR"):
+        env.pop(key, None)
+    log = open(tmp_path / "serve.log", "wb")
+    serve = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
+                              "--data-dir", str(tmp_path / "data")], cwd=ROOT, env=env,
+                             stdout=log, stderr=subprocess.STDOUT)
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as c:
+            deadline = time.time() + 60
+            while time.time() < deadline:
+                try:
+                    c.get("/healthz")
+                    break
+                except httpx.HTTPError:
+                    time.sleep(0.3)
+            _wait_ready(c)
+            first = _serve_worker(serve.pid)
+            os.kill(first, signal.SIGKILL)
+            said = set()
+            deadline = time.time() + 30
+            while time.time() < deadline and not any(s.startswith("restarting") for s in said):
+                said.add(c.get("/readyz").json()["checks"].get("worker_process", ""))
+                time.sleep(0.1)
+            second = _serve_worker(serve.pid)
+            assert second != first
+            assert not Path(f"/proc/{first}").exists(), "the dead worker was left a zombie"
+            # A fresh worker row: wait until the new worker's reaper reports.
+            _wait_ready(c, timeout=90)
+            sid = upload(c, sphere_files(), draft_manifest(2)).json()["id"]
+            assert wait_status(c, sid, {"ready", "failed"})["status"] == "ready"
+    finally:
+        serve.send_signal(signal.SIGINT)
+        try:
+            serve.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            serve.kill()
+        log.close()
+    text = (tmp_path / "serve.log").read_text()
+    assert any(s.startswith("restarting: the worker exited (killed by SIGKILL)") for s in said), said
+    assert "the worker exited (killed by SIGKILL); starting it again" in text, text
