@@ -66,7 +66,9 @@ def loads(blob: bytes) -> ShapeModel:
         raise ArtifactError("model is corrupt: checksum mismatch")
     try:
         payload = torch.load(io.BytesIO(body), weights_only=True)
-        cfg = TrainConfig.from_dict(json.loads(payload["config"]))
+        # Options added since the model was stored take their defaults; options since
+        # removed are dropped. Only weights that no longer fit the network refuse it.
+        cfg = TrainConfig.from_dict(json.loads(payload["config"]), strict=False)
         keyframes = [Keyframe(k["vertices"].numpy().astype(np.float64),
                               None if k["faces"] is None else k["faces"].numpy())
                      for k in payload["keyframes"]]

@@ -85,25 +85,28 @@ class TrainConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
-        """Rebuild a config, refusing unknown keys so typos never pass silently."""
+    def from_dict(cls, data: dict[str, Any], strict: bool = True) -> "TrainConfig":
+        """Rebuild a config. Strict refuses unknown keys, so typos never pass silently; not
+        strict drops them (a stored model whose config had an option this build no longer
+        has: the network weights decide whether it still loads)."""
         data = dict(data)
-        net = data.pop("network", {}) or {}
-        wts = data.pop("weights", {}) or {}
-        _check_keys(cls, data)
-        _check_keys(NetworkConfig, net)
-        _check_keys(LossWeights, wts)
+        net = dict(data.pop("network", {}) or {})
+        wts = dict(data.pop("weights", {}) or {})
+        for kind, part in ((cls, data), (NetworkConfig, net), (LossWeights, wts)):
+            unknown = _unknown_keys(kind, part)
+            if unknown and strict:
+                raise ValueError(f"unknown {kind.__name__} option(s): {', '.join(unknown)}")
+            for key in unknown:
+                del part[key]
         return cls(network=NetworkConfig(**net), weights=LossWeights(**wts), **data)
 
     def with_overrides(self, **changes: Any) -> "TrainConfig":
         return replace(self, **changes)
 
 
-def _check_keys(kind: type, data: dict[str, Any]) -> None:
+def _unknown_keys(kind: type, data: dict[str, Any]) -> list[str]:
     known = {f.name for f in fields(kind)}
-    unknown = set(data) - known
-    if unknown:
-        raise ValueError(f"unknown {kind.__name__} option(s): {', '.join(sorted(unknown))}")
+    return sorted(set(data) - known)
 
 
 PRESETS: dict[str, dict[str, Any]] = {

@@ -1,7 +1,8 @@
 """A corpus of malformed uploads, made by code: each entry is something a client could send.
 
 ``corpus()`` yields (label, files, manifest): files is a list of (filename, bytes). Every entry
-must be refused with a 4xx problem+json and must leave nothing stored.
+must be refused with a 422 problem+json whose detail contains ``EXPECTED[label]`` (what the
+client must learn from it: which file, and what is wrong), and must leave nothing stored.
 """
 
 from __future__ import annotations
@@ -132,3 +133,68 @@ def corpus():
     yield "budget too long", good, json.dumps({"options": {"budget_s": 1e9}})
     yield "unknown preset", good, json.dumps({"options": {"preset": "ultra"}})
     yield "steps too few", good, json.dumps({"options": {"steps": 1}})
+
+
+# What each refusal must tell the client (a part of its detail); every one is a 422.
+EXPECTED = {
+    'empty file': 'bad.ply: file is empty',
+    'truncated binary ply': 'bad.ply: cannot parse as ply',
+    'ply header only': 'bad.ply: cannot parse as ply',
+    'ply wrong magic': 'bad.ply: not a PLY file',
+    'ply unknown format': "unknown PLY format 'format binary_middle 1.0'",
+    'ply negative count': 'bad.ply: cannot parse as ply',
+    'ply ascii short rows': 'bad.ply: cannot parse as ply',
+    'obj garbage': 'bad.obj: cannot parse as obj',
+    'obj faces out of range': 'bad.obj: cannot parse as obj',
+    'off wrong header': 'bad.off: cannot parse as off',
+    'stl truncated': 'bad.stl: file holds no geometry',
+    'binary garbage ply': 'bad.ply: not a PLY file',
+    'binary garbage glb': 'bad.glb: cannot parse as glb',
+    'glb claims a huge buffer': 'bomb.glb: cannot parse as glb',
+    'glb deflate bomb lookalike': 'bomb2.glb: cannot parse as glb',
+    'glb empty scene': 'empty.glb: file holds no geometry',
+    'npy pickle': 'p.npy: cannot parse as npy',
+    'npy wrong shape': 'must be (n, 3) or (n, 6), got (10, 2)',
+    'npy 1-d': 'must be (n, 3) or (n, 6), got (30,)',
+    'npy strings': 'p.npy: vertices must be numbers',
+    'npy truncated': 'p.npy: cannot parse as npy',
+    'xyz text garbage': 'p.xyz: cannot parse as xyz',
+    'xyz ragged': 'p.xyz: cannot parse as xyz',
+    'xyz not utf8': 'p.xyz: cannot parse as xyz',
+    'NaN vertex': 'bad.ply: vertices contain NaN or infinite values',
+    'inf vertex': 'bad.ply: vertices contain NaN or infinite values',
+    'huge coordinates': 'bad.ply: coordinates exceed 1e7 in magnitude',
+    'single point': 'needs at least 4 points, got 1',
+    'three points': 'needs at least 4 points, got 3',
+    'all points equal': 'p.npy: all points coincide',
+    'zero-area faces only': 'bad.ply: every face has zero area',
+    'too many points': 'big.npy: 2000001 points exceed the limit of 2000000',
+    'npy NaN cloud': 'p.npy: vertices contain NaN or infinite values',
+    'one keyframe': 'a sequence needs at least 2 keyframes, got 1',
+    'no extension': "keyframe: unsupported format '(none)'",
+    'unknown format': "a.step: unsupported format 'step'",
+    'path traversal name': 'passwd: unsupported format',
+    'dot name': 'keyframe 0 needs a file name with an extension',
+    'manifest not json': 'manifest is not valid JSON',
+    'manifest a list': 'manifest: : Input should be a valid dictionary',
+    'manifest unknown key': 'manifest: colour: Extra inputs are not permitted',
+    'duplicate times': 'keyframe times must be strictly increasing',
+    'decreasing times': 'keyframe times must be strictly increasing',
+    'NaN time': 'times must be finite numbers',
+    'too many times': 'expected 2 keyframe times, got 3',
+    'times as text': 'manifest: times.0: Input should be a valid number',
+    'correspondences wrong count': 'expected 1 entries (one per consecutive pair), got 2',
+    'correspondences out of range': 'correspondences 0->1: target index outside 0..41',
+    'correspondences negative': 'correspondences 0->1: source index outside 0..41',
+    'correspondences wrong width': 'correspondences must be an (M, 2) array, got shape (1, 3)',
+    'correspondences empty': 'use null to have them estimated, or "none" to train without matches',
+    'correspondences beyond int64': 'pairs of integers',
+    'correspondences ragged': 'pairs of integers',
+    'same order with different counts': 'same vertex order needs equal vertex counts, got 42 and 20',
+    'fraction zero': 'correspondence_fraction: Input should be greater than 0',
+    'fraction above one': 'correspondence_fraction: Input should be less than or equal to 1',
+    'negative budget': 'options.budget_s: Input should be greater than 0',
+    'budget too long': 'options.budget_s: Input should be less than or equal to 3600',
+    'unknown preset': "options.preset: Input should be 'draft', 'default' or 'high'",
+    'steps too few': 'options.steps: Input should be greater than or equal to 10',
+}

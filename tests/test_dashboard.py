@@ -4,16 +4,15 @@ download): upload a sequence through the form, watch progress move, see a frame 
 from __future__ import annotations
 
 import os
-import shutil
 
 import numpy as np
 import pytest
 
+from conftest import chromium
 from service_harness import Service, sphere_files
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed "
-                                "(.ci/run installs it: apt-get install chromium)")
+CHROMIUM = chromium()
+pytestmark = pytest.mark.needs("chromium")
 
 
 def test_upload_watch_and_view(tmp_path):

@@ -1,9 +1,12 @@
 """End to end at small size: train, then query points and meshes at t."""
 
+import hashlib
+import io
 import math
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 from core import artifact
@@ -113,6 +116,40 @@ def test_corrupt_or_foreign_artifacts_are_refused(translating):
     future[8] = 99
     with pytest.raises(artifact.ArtifactError, match="not supported"):
         artifact.loads(bytes(future))
+
+
+def _with_config(model, change) -> bytes:
+    """The model's artifact with its stored config edited, as an older build wrote it."""
+    import json
+    blob = artifact.dumps(model)
+    payload = torch.load(io.BytesIO(blob[artifact._HEADER.size:]), weights_only=True)
+    config = json.loads(payload["config"])
+    change(config)
+    payload["config"] = json.dumps(config)
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    body = buf.getvalue()
+    return artifact._HEADER.pack(artifact.MAGIC, artifact.FORMAT_VERSION,
+                                 hashlib.sha256(body).digest()) + body
+
+
+def test_a_model_stored_with_an_option_since_removed_still_loads(translating):
+    _, result = translating
+    old = _with_config(result.model, lambda c: c.update(retired_option=3))
+    again = artifact.loads(old)
+    np.testing.assert_allclose(frame_at(again, 0.3, "points").vertices,
+                               frame_at(result.model, 0.3, "points").vertices, atol=1e-5)
+    with pytest.raises(ValueError, match="retired_option"):  # user input stays strict
+        TrainConfig.from_dict({"retired_option": 3})
+
+
+def test_a_model_whose_weights_no_longer_fit_the_network_is_refused(translating):
+    _, result = translating
+
+    def wider(config):
+        config["network"]["implicit_hidden"] = config["network"]["implicit_hidden"] * 2
+    with pytest.raises(artifact.ArtifactError, match="incompatible"):
+        artifact.loads(_with_config(result.model, wider))
 
 
 def test_cancel_checkpoint_and_resume():

@@ -12,13 +12,11 @@ import pytest
 
 from service_harness import Service
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.needs("schemathesis")]
 
 
 def test_a_thousand_generated_requests_get_documented_answers_and_no_server_error(tmp_path):
     st = Path(sys.executable).parent / "st"
-    if not st.exists():
-        pytest.skip("schemathesis is not installed (pip install -e '.[dev]')")
     svc = Service(tmp_path)
     svc.start()  # /readyz answers 503 (documented) until a worker is alive
     time.sleep(8)

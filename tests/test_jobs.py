@@ -8,7 +8,8 @@ from sqlalchemy.orm import sessionmaker
 
 from app.db import Base, SequenceRow, make_engine
 from app.jobs import JobStore
-from service_harness import POSTGRES_URL, postgres_available
+from conftest import needs
+from service_harness import POSTGRES_URL
 
 
 @pytest.fixture(params=["sqlite", "postgres"])
@@ -16,8 +17,7 @@ def store(request, tmp_path):
     if request.param == "sqlite":
         engine = make_engine(f"sqlite:///{tmp_path / 'jobs.db'}")
     else:
-        if not postgres_available():
-            pytest.skip("PostgreSQL on 127.0.0.1:5432 (db test) is needed")
+        needs("postgres")
         from test_service import _reset_postgres
         _reset_postgres()
         engine = make_engine(POSTGRES_URL)
@@ -103,7 +103,7 @@ def _backend_pid() -> int:
         return conn.execute(text("SELECT pg_backend_pid()")).scalar_one()
 
 
-@pytest.mark.skipif(not postgres_available(), reason="PostgreSQL on 127.0.0.1:5432 is needed")
+@pytest.mark.needs("postgres")
 def test_a_forked_process_gets_its_own_database_connections():
     # Celery's pool processes are forked from a parent whose reaper keeps its connections
     # busy; a child must never talk through one of them.
@@ -113,3 +113,59 @@ def test_a_forked_process_gets_its_own_database_connections():
         child = pool.apply(_backend_pid)
     assert child != parent
     assert _backend_pid() == parent  # and the parent's own connection still works
+
+
+def _queued_jobs(store: JobStore, n: int) -> list[str]:
+    with store.sessions.begin() as s:
+        rows = [SequenceRow(times=[0.0, 1.0], keyframes=[], options={}, progress={})
+                for _ in range(n)]
+        s.add_all(rows)
+    return [r.id for r in rows]
+
+
+def test_stale_queued_jobs_are_sent_only_as_far_as_the_broker_is_short(store):
+    # A stuck worker leaves three jobs queued whose two messages still wait in the broker:
+    # one message is missing, and only one is sent, once, however many rounds pass.
+    ids = _queued_jobs(store, 3)
+    sent = store.reap(max_attempts=3, requeue_after_s=-1, in_broker=2)
+    assert len(sent) == 1 and sent[0] in ids
+    for _ in range(5):
+        assert store.reap(max_attempts=3, requeue_after_s=-1, in_broker=3) == []
+    # The broker lost everything (a restart without persistence): each job is sent once more.
+    assert sorted(store.reap(max_attempts=3, requeue_after_s=-1, in_broker=0)) == sorted(ids)
+
+
+def test_an_expired_lease_whose_message_came_back_is_not_sent_twice(store):
+    # A killed pool process's message is put back by Celery itself (reject_on_worker_lost).
+    sid = _expired_training_job(store)
+    assert store.reap(max_attempts=3, requeue_after_s=3600, in_broker=1) == []
+    assert _status(store, sid) == "queued"
+
+
+def test_unclaimed_lists_jobs_received_but_never_claimed_since(store):
+    from app.db import utcnow
+    waiting, taken = _queued_jobs(store, 2)
+    received = {waiting: utcnow(), taken: utcnow()}
+    assert store.claim(taken, "w1", lease_s=60, max_attempts=3) is not None
+    assert store.unclaimed(received) == [waiting]
+    assert store.unclaimed({}) == []
+
+
+def test_worker_health_counts_stalled_workers_and_reaper_errors(store):
+    from app.db import utcnow
+    store.worker_report("a")
+    store.worker_report("b", stalled_since=utcnow(), reaper_errors=2, last_error="boom")
+    health = store.worker_health(within_s=60)
+    assert (health.live, health.stalled, health.reaper_errors, health.last_error) == \
+        (2, 1, 2, "boom")
+    store.worker_report("b")  # the pool took a job again
+    assert store.worker_health(within_s=60).stalled == 0
+
+
+def test_a_worker_that_lost_the_job_cannot_overwrite_the_new_owners_checkpoint(store):
+    sid = _expired_training_job(store)  # w1's lease lapsed
+    assert store.reap(max_attempts=3, requeue_after_s=3600) == [sid]
+    assert store.claim(sid, "w2", lease_s=60, max_attempts=3) is not None
+    assert store.put_checkpoint(sid, "w2", "checkpoint", b"new owner")
+    assert not store.put_checkpoint(sid, "w1", "checkpoint", b"stale worker")
+    assert store.get_blob(sid, "checkpoint") == b"new owner"

@@ -9,8 +9,9 @@ import time
 import pytest
 from sqlalchemy import create_engine, inspect, text
 
-from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, postgres_available,
-                             redis_available, sphere_files, upload, wait_status)
+from conftest import needs
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, sphere_files,
+                             upload, wait_status)
 
 
 def _kill_mid_training(svc: Service) -> dict:
@@ -49,8 +50,7 @@ def test_sigkilled_worker_job_resumes_and_finishes_embedded(tmp_path):
     assert final["train_seconds"] < 12.5
 
 
-@pytest.mark.skipif(not (postgres_available() and redis_available()),
-                    reason="PostgreSQL and Redis on 127.0.0.1 are needed")
+@pytest.mark.needs("postgres", "redis")
 def test_sigkilled_worker_job_resumes_and_finishes_on_redis(tmp_path):
     from test_service import _reset_postgres, _reset_redis
     _reset_postgres()
@@ -118,7 +118,7 @@ def test_a_sequence_stored_before_a_migration_survives_it_both_ways(tmp_path):
     engine.dispose()
 
 
-@pytest.mark.skipif(not postgres_available(), reason="PostgreSQL on 127.0.0.1 is needed")
+@pytest.mark.needs("postgres")
 def test_migrations_upgrade_and_downgrade_postgres(tmp_path):
     from test_service import _reset_postgres
     _reset_postgres()
@@ -175,8 +175,7 @@ def test_per_client_upload_quota_answers_429_with_retry_after(tmp_path):
         svc.stop()
 
 
-@pytest.mark.skipif(not (postgres_available() and redis_available()),
-                    reason="PostgreSQL and Redis on 127.0.0.1 are needed")
+@pytest.mark.needs("postgres", "redis")
 def test_database_outage_gives_503_then_recovers_and_the_job_finishes(tmp_path):
     from tcp_proxy import TcpProxy
     from test_service import _reset_postgres, _reset_redis
@@ -252,11 +251,9 @@ class _OwnRedis:
         return f"redis://127.0.0.1:{self.port}/0"
 
 
-@pytest.mark.skipif(not postgres_available(), reason="PostgreSQL on 127.0.0.1 is needed")
+@pytest.mark.needs("postgres")
 def test_redis_killed_and_restarted_with_jobs_queued_and_one_running_loses_none(tmp_path):
-    import shutil
-    if shutil.which("redis-server") is None:
-        pytest.skip("redis-server is not installed")
+    needs("redis-server")
     from test_service import _reset_postgres
     _reset_postgres()
     broker = _OwnRedis(tmp_path)

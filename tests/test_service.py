@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, npy,
-                             postgres_available, redis_available, sphere_files, upload,
-                             wait_status)
+from conftest import needs
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, npy, sphere_files,
+                             upload, wait_status)
 
 TRAIN = draft_manifest(6)
 
@@ -34,8 +34,7 @@ def service(request, tmp_path_factory):
     if request.param == "embedded":
         svc = Service(tmp_path_factory.mktemp("embedded"))
     else:
-        if not (postgres_available() and redis_available()):
-            pytest.skip("PostgreSQL on 127.0.0.1:5432 (db test) and Redis on :6379 are needed")
+        needs("postgres", "redis")
         _reset_postgres()
         _reset_redis()
         svc = Service(tmp_path_factory.mktemp("prod"), POSTGRES_URL, REDIS_URL)
@@ -61,13 +60,21 @@ def test_training_reports_progress_and_finishes(service, trained):
     sid, seen = trained
     percents = [b["progress"].get("percent", 0) for b in seen]
     assert percents == sorted(percents)
-    assert any(b["status"] == "training" for b in seen) or seen[0]["status"] == "ready"
+    # Polled every 0.5 s through a 6-s budget: progress must have been seen on the way.
+    midway = [b for b in seen if b["status"] == "training"
+              and 0 < b["progress"].get("percent", 0) < 100]
+    assert midway, [(b["status"], b["progress"].get("percent")) for b in seen]
     with service.client() as c:
         body = c.get(f"/sequences/{sid}").json()
         assert body["attempts"] == 1 and body["progress"]["percent"] == 100.0
         assert body["progress"]["curve"], "a loss curve is recorded"
-        assert body["keyframes"][0] == {"name": "k0.ply", "kind": "mesh", "vertices": 162,
-                                        "faces": 320, "bounds": body["keyframes"][0]["bounds"]}
+        first = body["keyframes"][0]
+        assert {k: first[k] for k in ("name", "kind", "vertices", "faces")} == \
+            {"name": "k0.ply", "kind": "mesh", "vertices": 162, "faces": 320}
+        sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+        np.testing.assert_allclose(first["bounds"], sphere.bounds, atol=1e-6)
+        np.testing.assert_allclose(body["keyframes"][1]["bounds"],
+                                   sphere.bounds + [[0.3, 0, 0]], atol=1e-6)
 
 
 def test_polling_with_etag_gets_304(service, trained):
@@ -91,7 +98,10 @@ def test_frames_inside_and_beyond_the_keyframes(service, trained):
         r = c.get(f"/sequences/{sid}/frame", params={"t": 1.3, "kind": "points",
                                                       "format": "npy"})
         assert r.headers["x-extrapolated"] == "true"
-        assert npy(r.content).mean(0)[0] > 0.3
+        # The sphere moves +0.3 in x over [0, 1]: carried on, it is near 0.39 at t = 1.3.
+        beyond = npy(r.content).mean(0)
+        assert beyond[0] == pytest.approx(0.39, abs=0.06)
+        assert np.abs(beyond[1:]).max() < 0.06
         mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "resolution": 32})
         assert mesh.status_code == 200 and mesh.headers["content-type"] == "model/gltf-binary"
         assert mesh.headers["x-cache"] == "miss"
@@ -293,7 +303,8 @@ def test_readiness_sees_database_broker_and_worker(service):
             body = c.get("/readyz").json()
             if body["status"] == "ok" or __import__("time").time() > deadline:
                 break
-        assert body["checks"] == {"database": "ok", "worker": "ok", "broker": "ok"}
+        assert body["checks"] == {"database": "ok", "worker": "ok", "broker": "ok",
+                                  "reaper_errors": "0"}
 
 
 def test_list_polling_with_etag_and_keyframe_preview(service, trained):

@@ -39,7 +39,13 @@ def _ready_model(request: Request, store, sequence_id: str):
         blob = store.get_blob(sequence_id, "model")
         if blob is None:
             raise ProblemError(409, f"sequence {sequence_id} has no stored model")
-        return artifact.loads(blob)
+        try:
+            return artifact.loads(blob)
+        except artifact.ArtifactError as exc:
+            raise ProblemError(409, f"the stored model of sequence {sequence_id} cannot be "
+                                    f"read by this version of the service ({exc}); upload the "
+                                    f"keyframes again to train a new one",
+                               "Model from an incompatible version") from None
     model, _ = request.app.state.models.get_or_make(key, load)
     return row, key, model
 

@@ -78,8 +78,10 @@ async def create_sequence(
                                     "bytes")
         raw.append(data)
         names.append(upload_name(f.filename, f"keyframe {i}"))
-    man = _parse_manifest(manifest)
-    digest = request_hash(raw + [(manifest or "").encode()] + [n.encode() for n in names])
+    # Hashing up to max_upload_bytes and validating the manifest are CPU work: off the loop.
+    man, digest = await run_in_threadpool(lambda: (
+        _parse_manifest(manifest),
+        request_hash(raw + [(manifest or "").encode()] + [n.encode() for n in names])))
 
     if idempotency_key:
         prior = await run_in_threadpool(_by_idempotency_key, store, idempotency_key)
