@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import datetime, timezone
 from typing import Literal
 
 from pydantic import BaseModel, Field
@@ -24,6 +24,13 @@ class PairMatchesOut(BaseModel):
         description="given (including same_order), estimated, or none")
     count: int = Field(description="matches the pair was trained with")
     mean_confidence: float | None = Field(description="mean confidence of those matches")
+    reason: str | None = Field(None, description="why a pair left to estimation was trained "
+                                                 "without matches")
+
+
+def _utc(moment: datetime | None) -> datetime | None:
+    """The database keeps naive UTC; the API says so (RFC 3339 wants the offset)."""
+    return None if moment is None else moment.replace(tzinfo=timezone.utc)
 
 
 class SequenceOut(BaseModel):
@@ -53,8 +60,9 @@ class SequenceOut(BaseModel):
         span = row.times[-1] - row.times[0]
         base = f"/sequences/{row.id}"
         return SequenceOut(
-            id=row.id, status=row.status, created_at=row.created_at, updated_at=row.updated_at,
-            started_at=row.started_at, finished_at=row.finished_at, times=row.times,
+            id=row.id, status=row.status, created_at=_utc(row.created_at),
+            updated_at=_utc(row.updated_at), started_at=_utc(row.started_at),
+            finished_at=_utc(row.finished_at), times=row.times,
             extrapolation=[row.times[0] - window * span, row.times[-1] + window * span],
             keyframes=[KeyframeSummary(**k) for k in row.keyframes], options=row.options or {},
             progress=row.progress or {}, attempts=row.attempts, error=row.error,

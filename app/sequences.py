@@ -29,6 +29,10 @@ class TrainingOptions(BaseModel):
                                    description="wall-time budget; default from the preset")
     steps: int | None = Field(None, ge=10, le=1_000_000)
     seed: int = Field(0, ge=0, le=2**31 - 1)
+    unreliable_matches: Literal["train_without", "refuse"] = Field(
+        "train_without", description="a pair whose estimated matches cannot be trusted: train "
+                                     "it without matches (its reason is in `matches`), or "
+                                     "refuse the sequence (the job fails)")
 
 
 class Manifest(BaseModel):
@@ -108,7 +112,7 @@ def upload_name(filename: str | None, what: str) -> str:
 
 def train_config(options: dict) -> TrainConfig:
     opts = TrainingOptions(**options)
-    overrides: dict = {"seed": opts.seed}
+    overrides: dict = {"seed": opts.seed, "unreliable_matches": opts.unreliable_matches}
     if opts.budget_s is not None:
         overrides["budget_s"] = opts.budget_s
     if opts.steps is not None:

@@ -1,6 +1,7 @@
 """Command line: train a sequence offline and query frames from the saved model.
 
     fourdeform train KEYFRAME_FILE... -o MODEL [--times T...] [--corr FILE]... [--same-order]
+                     [--no-corr] [--unreliable-matches train_without|refuse]
                      [--corr-fraction F] [--budget-s S] [--preset draft|default|high]
     fourdeform frame MODEL --t T [--kind mesh|points|advected] [--resolution R]
                      [--points FILE [--keyframe K]] -o OUT_FILE
@@ -58,11 +59,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         corr = [read_correspondence_file(Path(p)) for p in args.corr]
     elif args.same_order:
         corr = [same_order_correspondence(a, b) for a, b in zip(keyframes[:-1], keyframes[1:])]
+    elif args.no_corr:
+        corr = [PairCorrespondence.none() for _ in range(n_pairs)]
     if args.corr_fraction is not None:
         rng = np.random.default_rng(args.seed)
         corr = [None if c is None else subsample_correspondence(c, args.corr_fraction, rng)
                 for c in corr]
-    overrides = {"seed": args.seed}
+    overrides = {"seed": args.seed, "unreliable_matches": args.unreliable_matches}
     if args.budget_s is not None:
         overrides["budget_s"] = args.budget_s
     if args.steps is not None:
@@ -74,7 +77,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     Path(args.output).write_bytes(artifact.dumps(result.model))
     for m in result.matches:
         conf = "" if m.mean_confidence is None else f", mean confidence {m.mean_confidence:.2f}"
-        print(f"  pair {m.pair}→{m.pair + 1}: {m.count} {m.origin} matches{conf}",
+        why = "" if m.reason is None else f" ({m.reason})"
+        print(f"  pair {m.pair}→{m.pair + 1}: {m.count} {m.origin} matches{conf}{why}",
               file=sys.stderr)
     print(f"trained {result.steps} steps in {time.perf_counter() - t0:.1f}s -> {args.output}",
           file=sys.stderr)
@@ -114,7 +118,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--times", type=float, nargs="+", help="keyframe times (default 0..1)")
     t.add_argument("--corr", action="append",
                    help="(M, 2) .npy/.csv index pairs, once per consecutive pair")
-    t.add_argument("--same-order", action="store_true", help="keyframes share vertex order")
+    how = t.add_mutually_exclusive_group()
+    how.add_argument("--same-order", action="store_true", help="keyframes share vertex order")
+    how.add_argument("--no-corr", action="store_true",
+                     help="train without matches (implicit meshes only follow the shapes)")
+    t.add_argument("--unreliable-matches", default="train_without",
+                   choices=["train_without", "refuse"],
+                   help="a pair whose estimated matches cannot be trusted: train it without "
+                        "matches (default) or stop with an error")
     t.add_argument("--corr-fraction", type=float, help="keep this random fraction of matches")
     t.add_argument("--budget-s", type=float, help="wall-time budget in seconds")
     t.add_argument("--steps", type=int, help="maximum optimiser steps")

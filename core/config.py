@@ -79,6 +79,8 @@ class TrainConfig:
     box_margin: float = 0.1
     checkpoint_every_s: float = 15.0
     seed: int = 0
+    # A pair whose estimated matches cannot be trusted: "train_without" them, or "refuse".
+    unreliable_matches: str = "train_without"
     threads: int | None = None       # torch intra-op threads; None keeps torch's choice
 
     def to_dict(self) -> dict[str, Any]:

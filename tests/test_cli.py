@@ -54,3 +54,24 @@ def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path):
     proc = _run("frame", str(tmp_path / "ok.xyz"), "--t", "0", "-o", str(tmp_path / "o.ply"),
                 check=False)
     assert proc.returncode == 2 and "not a fourdeform model" in proc.stderr
+
+
+def _unmatchable_clouds(tmp_path) -> list[str]:
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
+    np.save(tmp_path / "k0.npy", sphere)
+    np.save(tmp_path / "k1.npy", np.random.default_rng(0).uniform(-0.3, 0.3, (600, 3)))
+    return [str(tmp_path / "k0.npy"), str(tmp_path / "k1.npy")]
+
+
+def test_every_correspondence_choice_of_the_api_is_on_the_command_line(tmp_path):
+    clouds = _unmatchable_clouds(tmp_path)
+    model = str(tmp_path / "m.fdm")
+    fast = ["--steps", "20", "--budget-s", "30"]
+    told = _run("train", *clouds, "-o", model, *fast)  # estimated, untrustworthy: trained without
+    assert "pair 0→1: 0 none matches (estimated matches unreliable" in told.stderr
+    refused = _run("train", *clouds, "-o", model, *fast, "--unreliable-matches", "refuse",
+                   check=False)
+    assert refused.returncode == 2
+    assert "could not estimate reliable correspondences" in refused.stderr
+    chosen = _run("train", *clouds, "-o", model, *fast, "--no-corr")
+    assert "pair 0→1: 0 none matches" in chosen.stderr and "unreliable" not in chosen.stderr

@@ -1,11 +1,13 @@
 """Correspondence estimation: rigid alignment and the spectral matcher, on synthetic shapes."""
 
+import re
+
 import numpy as np
 import pytest
 import trimesh
 
-from core.correspondence import (estimate_correspondence, match_summary, rigid_correspondence,
-                                 spectral_match)
+from core.correspondence import (UnreliableMatches, estimate_correspondence, match_summary,
+                                 resolve_correspondences, rigid_correspondence, spectral_match)
 from core.correspondence.functional_map import map_to_functional, nearest_orthogonal, nearest_rows
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.surface import build_surface
@@ -180,6 +182,27 @@ def test_the_match_summary_says_where_each_pair_s_matches_came_from():
     after = Sequence(before.keyframes, before.times,
                      [before.correspondences[0], estimated, before.correspondences[2]])
     assert [m.to_dict() for m in match_summary(before, after)] == [
-        {"pair": 0, "origin": "given", "count": 10, "mean_confidence": 0.5},
-        {"pair": 1, "origin": "estimated", "count": 5, "mean_confidence": 0.6},
-        {"pair": 2, "origin": "none", "count": 0, "mean_confidence": None}]
+        {"pair": 0, "origin": "given", "count": 10, "mean_confidence": 0.5, "reason": None},
+        {"pair": 1, "origin": "estimated", "count": 5, "mean_confidence": 0.6, "reason": None},
+        {"pair": 2, "origin": "none", "count": 0, "mean_confidence": None, "reason": None}]
+
+
+def _unmatchable_pair() -> list[Keyframe]:
+    """A sphere's vertices and a box of random points: no map between them passes the checks."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
+    return [Keyframe(sphere), Keyframe(np.random.default_rng(0).uniform(-0.3, 0.3, (600, 3)))]
+
+
+def test_a_pair_without_trustworthy_matches_is_trained_without_them_and_says_why():
+    given = Sequence(_unmatchable_pair(), correspondences=[None]).validated()
+    resolved, reasons = resolve_correspondences(given)
+    assert len(resolved.correspondences[0]) == 0
+    assert re.search(r"only \d+ of 642 passed the consistency checks", reasons[0])
+    (summary,) = match_summary(given, resolved, reasons)
+    assert (summary.origin, summary.count, summary.reason) == ("none", 0, reasons[0])
+
+
+def test_a_caller_who_asks_for_it_gets_the_refusal_instead():
+    given = Sequence(_unmatchable_pair(), correspondences=[None]).validated()
+    with pytest.raises(UnreliableMatches, match="could not estimate reliable correspondences"):
+        resolve_correspondences(given, refuse_unreliable=True)

@@ -56,7 +56,7 @@ function route() {
 }
 window.addEventListener("hashchange", route);
 
-const fmtTime = (iso) => new Date(iso + "Z").toLocaleString();
+const fmtTime = (iso) => new Date(iso).toLocaleString();  // the API gives the UTC offset
 const fmtEta = (s) => s == null ? "" : s < 90 ? `${Math.round(s)} s left` : `${Math.round(s / 60)} min left`;
 
 function plainError(status, error) {
@@ -210,7 +210,8 @@ function renderJob(s) {
   $("#job-model").hidden = s.status !== "ready";
   $("#job-matches").textContent = s.matches ? "matches: " + s.matches.map((m) =>
     `${m.pair}→${m.pair + 1} ${m.origin}${m.count ? ` ${m.count.toLocaleString("en")}` : ""}` +
-    (m.mean_confidence != null ? ` (confidence ${m.mean_confidence.toFixed(2)})` : "")).join(" · ") : "";
+    (m.mean_confidence != null ? ` (confidence ${m.mean_confidence.toFixed(2)})` : "") +
+    (m.reason ? ` (${m.reason})` : "")).join(" · ") : "";
   // Without matches the flow does not carry points: only the implicit mesh is offered.
   const unmatched = (s.matches || []).some((m) => m.origin === "none");
   for (const opt of $("#kind").options) {

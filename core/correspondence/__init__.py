@@ -3,8 +3,9 @@
 ``estimate_correspondence`` is what training calls for a pair that came without matches:
 the spectral matcher (``spectral``) for meshes and point clouds, which handles articulation
 and left/right symmetry; the rigid matcher (``rigid``) only when the spectral one cannot run
-(too few points for a basis). A spectral estimate that keeps too few matches is refused
-(``InvalidInput``) rather than replaced by a guess.
+(too few points for a basis). A spectral estimate that keeps too few matches is never
+replaced by a guess: ``resolve_correspondences`` trains that pair without matches and says why
+(the default), or refuses the sequence (``UnreliableMatches``) when the caller asked for that.
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ import numpy as np
 
 from ..keyframes import Keyframe, PairCorrespondence, Sequence
 from .rigid import rigid_correspondence
-from .spectral import SpectralOptions, require_reliable, spectral_match
+from .spectral import SpectralOptions, UnreliableMatches, require_reliable, spectral_match
 
-__all__ = ["PairMatches", "estimate_correspondence", "match_summary",
+__all__ = ["PairMatches", "UnreliableMatches", "estimate_correspondence", "match_summary",
            "resolve_correspondences", "rigid_correspondence", "spectral_match"]
 
 MIN_SPECTRAL_POINTS = 200
@@ -36,19 +37,31 @@ def estimate_correspondence(source: Keyframe, target: Keyframe, seed: int = 0,
 
 
 def resolve_correspondences(seq: Sequence, seed: int = 0,
-                            on_pair: Callable[[int, int], None] | None = None) -> Sequence:
+                            on_pair: Callable[[int, int], None] | None = None,
+                            refuse_unreliable: bool = False) -> tuple[Sequence, dict[int, str]]:
     """Fill every pair that came without correspondences with estimated ones.
 
-    ``on_pair(i, n)`` is called before pair i of the n to estimate (a caller's heartbeat: one
-    estimate takes seconds, a long sequence minutes).
+    A pair whose estimate is unreliable is trained without matches (φ interpolates, V follows
+    through the level-set coupling), and the returned reasons say so per pair; with
+    ``refuse_unreliable`` it raises ``UnreliableMatches`` instead. ``on_pair(i, n)`` is called
+    before pair i of the n to estimate (a caller's heartbeat: one estimate takes seconds).
     """
     corr = list(seq.correspondences)
+    reasons: dict[int, str] = {}
     todo = [i for i, c in enumerate(corr) if c is None]
     for done, i in enumerate(todo):
         if on_pair is not None:
             on_pair(done, len(todo))
-        corr[i] = estimate_correspondence(seq.keyframes[i], seq.keyframes[i + 1], seed=seed)
-    return Sequence(seq.keyframes, seq.times, corr)
+        try:
+            corr[i] = estimate_correspondence(seq.keyframes[i], seq.keyframes[i + 1], seed=seed)
+        except UnreliableMatches as exc:
+            if refuse_unreliable:
+                raise
+            corr[i] = PairCorrespondence.none()
+            reasons[i] = (f"estimated matches unreliable (only {exc.kept} of {exc.total} passed "
+                          f"the consistency checks): trained without matches, so implicit "
+                          f"meshes follow the shapes and carried points do not")
+    return Sequence(seq.keyframes, seq.times, corr), reasons
 
 
 @dataclass(frozen=True)
@@ -59,19 +72,26 @@ class PairMatches:
     origin: str                     # "given", "estimated" or "none"
     count: int
     mean_confidence: float | None   # None when the matches carry no confidences
+    reason: str | None = None       # why a pair asked to be estimated has none
 
     def to_dict(self) -> dict:
         return {"pair": self.pair, "origin": self.origin, "count": self.count,
-                "mean_confidence": self.mean_confidence}
+                "mean_confidence": self.mean_confidence, "reason": self.reason}
 
 
-def match_summary(given: Sequence, resolved: Sequence) -> list[PairMatches]:
-    """One ``PairMatches`` per pair; ``given`` is the sequence before estimation filled it."""
+def match_summary(given: Sequence, resolved: Sequence,
+                  reasons: dict[int, str] | None = None) -> list[PairMatches]:
+    """One ``PairMatches`` per pair; ``given`` is the sequence before estimation filled it,
+    ``reasons`` what ``resolve_correspondences`` said of the pairs it left without matches."""
+    reasons = reasons or {}
     out = []
     for i, (before, after) in enumerate(zip(given.correspondences, resolved.correspondences)):
         n = len(after)
-        origin = "estimated" if before is None else ("given" if n else "none")
+        if i in reasons:
+            origin = "none"
+        else:
+            origin = "estimated" if before is None else ("given" if n else "none")
         conf = None if after.confidence is None or n == 0 else \
             round(float(np.mean(after.confidence)), 4)
-        out.append(PairMatches(i, origin, n, conf))
+        out.append(PairMatches(i, origin, n, conf, reasons.get(i)))
     return out

@@ -80,6 +80,18 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     return best[0]
 
 
+class UnreliableMatches(InvalidInput):
+    """The estimated matches of a pair cannot be trusted (too few passed the checks)."""
+
+    def __init__(self, kept: int, total: int) -> None:
+        self.kept, self.total = kept, total
+        super().__init__(
+            f"could not estimate reliable correspondences: only {kept} of {total} matches "
+            f"passed the consistency checks; give some matches for this pair, "
+            f"\"same_order\" if the keyframes share a vertex order, or \"none\" to train "
+            f"without matches (then only implicit meshes follow the shapes)")
+
+
 def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOptions()) -> None:
     """Refuse a match whose kept share is below ``options.min_kept_share``.
 
@@ -88,11 +100,7 @@ def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOp
     """
     kept, total = len(match.correspondence), len(match.source_rows)
     if kept < max(4, options.min_kept_share * total):
-        raise InvalidInput(
-            f"could not estimate reliable correspondences: only {kept} of {total} matches "
-            f"passed the consistency checks; give some matches for this pair, "
-            f"\"same_order\" if the keyframes share a vertex order, or \"none\" to train "
-            f"without matches (then only implicit meshes follow the shapes)")
+        raise UnreliableMatches(kept, total)
 
 
 def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
