@@ -29,7 +29,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.store = job_store(settings.resolved_database_url())
     app.state.models = LRU(settings.model_cache_entries)
-    app.state.frames = LRU(settings.frame_cache_entries)
+    app.state.frames = LRU(settings.frame_cache_bytes, weigh=len)
     problems.install(app)
 
     quota = UploadQuota(settings.client_upload_bytes_per_hour)

@@ -11,7 +11,7 @@ from pydantic import BaseModel
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from core.advect import UnmatchedPairs
+from core.advect import TooMuchWork, UnmatchedPairs
 from core.keyframes import InvalidInput
 
 MEDIA_TYPE = "application/problem+json"
@@ -95,6 +95,10 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(InvalidInput)
     async def _invalid(request: Request, exc: InvalidInput):
         return problem_response(request, 422, str(exc), "Invalid input")
+
+    @app.exception_handler(TooMuchWork)
+    async def _too_much(request: Request, exc: TooMuchWork):
+        return problem_response(request, 422, str(exc), "Too much work for one request")
 
     @app.exception_handler(UnmatchedPairs)
     async def _unmatched(request: Request, exc: UnmatchedPairs):

@@ -24,6 +24,9 @@ class Settings(BaseSettings):
     max_keyframe_bytes: int = 128 * 1024 * 1024
     max_deform_points: int = 2_000_000
     max_resolution: int = 256
+    max_point_steps: int = Field(
+        20_000_000, description="points × integration steps one frame or deform request may "
+                                "cost (about 10 s on two cores); over it, 422")
     extrapolation_window: float = Field(
         0.5, description="frames may be asked up to this share of the keyframe span beyond "
                          "either end")
@@ -38,7 +41,8 @@ class Settings(BaseSettings):
         120.0, description="a job handed to a worker must be claimed within this; otherwise "
                            "the worker is marked stalled and its pool processes replaced")
     train_time_limit_s: float = 4200.0  # the largest budget_s (3600) + set-up and matching
-    frame_cache_entries: int = 256
+    frame_cache_bytes: int = Field(256 * 1024**2, description="rendered frames kept in memory "
+                                                           "per API process, in bytes")
     model_cache_entries: int = 8
     worker_threads: int | None = None
 

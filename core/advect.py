@@ -46,19 +46,49 @@ def segments(timeline: Timeline, t_from: float, t_to: float) -> Iterator[tuple[i
         t = end
 
 
+class TooMuchWork(ValueError):
+    """Carrying these points that far would cost more integration than allowed."""
+
+    def __init__(self, points: int, steps: int, limit: int) -> None:
+        self.points, self.steps, self.limit = points, steps, limit
+        super().__init__(
+            f"carrying {points:,} points over {steps:,} integration steps "
+            f"({points * steps:,} point-steps) exceeds the limit of {limit:,}; ask for fewer "
+            f"points or times, or for times nearer the keyframes")
+
+
+def _steps(s0: float, s1: float, steps_per_pair: int) -> int:
+    # Steps scale with the distance in pair units: a short end pair makes extrapolation dear.
+    return max(1, math.ceil(abs(s1 - s0) * steps_per_pair))
+
+
+def integration_steps(timeline: Timeline, t_from: float, t_to: float,
+                      steps_per_pair: int = 6) -> int:
+    """How many integration steps carrying points from t_from to t_to takes."""
+    return sum(_steps(s0, s1, steps_per_pair) for _, s0, s1 in segments(timeline, t_from, t_to))
+
+
 @torch.inference_mode()
 def advect_normalised(model: ShapeModel, x: Tensor, t_from: float, t_to: float,
                       steps_per_pair: int = 6, method: str = "midpoint",
-                      extrapolation: str = "hold") -> Tensor:
-    """Advect (N, 3) normalised points from caller time t_from to t_to."""
+                      extrapolation: str = "hold", max_point_steps: int | None = None) -> Tensor:
+    """Advect (N, 3) normalised points from caller time t_from to t_to.
+
+    ``max_point_steps`` bounds points × integration steps: over it, ``TooMuchWork`` is raised
+    before any work is done.
+    """
     if method not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}")
     if extrapolation not in EXTRAPOLATION_MODES:
         raise ValueError(f"extrapolation must be one of {EXTRAPOLATION_MODES}")
+    if max_point_steps is not None:
+        steps = integration_steps(model.timeline, t_from, t_to, steps_per_pair)
+        if steps * len(x) > max_point_steps:
+            raise TooMuchWork(len(x), steps, max_point_steps)
     net = model.net
     x = x.clone()
     for pair, s0, s1 in segments(model.timeline, t_from, t_to):
-        n = max(1, math.ceil(abs(s1 - s0) * steps_per_pair))
+        n = _steps(s0, s1, steps_per_pair)
         h = (s1 - s0) / n
         for lo in range(0, len(x), CHUNK):
             xc = x[lo:lo + CHUNK]
@@ -113,7 +143,7 @@ def check_carried(model: ShapeModel, t_from: float, t_to: float) -> None:
 
 def advect(model: ShapeModel, points: np.ndarray, t_from: float, t_to: float,
            steps_per_pair: int = 6, method: str = "midpoint",
-           extrapolation: str = "hold") -> np.ndarray:
+           extrapolation: str = "hold", max_point_steps: int | None = None) -> np.ndarray:
     """Advect (N, 3) points in caller coordinates; returns caller coordinates (float64).
 
     Raises ``UnmatchedPairs`` when the path crosses a pair trained without matches.
@@ -121,5 +151,6 @@ def advect(model: ShapeModel, points: np.ndarray, t_from: float, t_to: float,
     check_carried(model, t_from, t_to)
     norm = model.normalisation
     x = torch.as_tensor(norm.forward(points), dtype=torch.float32)
-    y = advect_normalised(model, x, t_from, t_to, steps_per_pair, method, extrapolation)
+    y = advect_normalised(model, x, t_from, t_to, steps_per_pair, method, extrapolation,
+                          max_point_steps)
     return norm.inverse(y.numpy().astype(np.float64))

@@ -33,20 +33,23 @@ class Frame:
 
 
 def frame_at(model: ShapeModel, t: float, kind: str = "mesh", resolution: int = 128,
-             largest_only: bool = False, source_keyframe: int | None = None) -> Frame:
+             largest_only: bool = False, source_keyframe: int | None = None,
+             max_point_steps: int | None = None) -> Frame:
+    """The shape at t; ``max_point_steps`` bounds the integration (``TooMuchWork``)."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {', '.join(KINDS)}")
     if not np.isfinite(t):
         raise ValueError("t must be finite")
     extrapolated = model.timeline.is_extrapolated(t)
     if kind == "mesh":
-        verts, faces = implicit_mesh(model, t, resolution, largest_only)
+        verts, faces = implicit_mesh(model, t, resolution, largest_only, max_point_steps)
         return Frame(t, kind, verts, faces, extrapolated)
     k = model.timeline.nearest_keyframe(t) if source_keyframe is None else source_keyframe
     if not 0 <= k < len(model.keyframes):
         raise ValueError(f"source keyframe must be in 0..{len(model.keyframes) - 1}")
     kf = model.keyframes[k]
-    verts = advect(model, kf.vertices, float(model.timeline.times[k]), t)
+    verts = advect(model, kf.vertices, float(model.timeline.times[k]), t,
+                   max_point_steps=max_point_steps)
     faces = kf.faces if kind == "advected" else None
     return Frame(t, kind, verts, faces, extrapolated, k)
 

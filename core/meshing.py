@@ -105,7 +105,8 @@ def implicit_mesh_normalised(model: ShapeModel, t: float, resolution: int = 128,
 
 
 def implicit_mesh(model: ShapeModel, t: float, resolution: int = 128,
-                  largest_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                  largest_only: bool = False,
+                  max_point_steps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Mesh of the zero level set at caller time t, in caller coordinates.
 
     Outside the keyframe range φ was never trained, so the mesh at the nearest end is
@@ -120,7 +121,7 @@ def implicit_mesh(model: ShapeModel, t: float, resolution: int = 128,
         verts, faces = largest_component(verts, faces)
     if t != t_mesh and len(verts):
         verts = advect_normalised(model, torch.as_tensor(verts, dtype=torch.float32),
-                                  t_mesh, t).numpy()
+                                  t_mesh, t, max_point_steps=max_point_steps).numpy()
     return model.normalisation.inverse(verts), faces
 
 

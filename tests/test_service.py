@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 
 import numpy as np
 import pytest
@@ -32,12 +33,13 @@ def _reset_redis() -> None:
 @pytest.fixture(scope="module", params=["embedded", "postgres+redis"])
 def service(request, tmp_path_factory):
     if request.param == "embedded":
-        svc = Service(tmp_path_factory.mktemp("embedded"))
+        svc = Service(tmp_path_factory.mktemp("embedded"), max_point_steps=200_000)
     else:
         needs("postgres", "redis")
         _reset_postgres()
         _reset_redis()
-        svc = Service(tmp_path_factory.mktemp("prod"), POSTGRES_URL, REDIS_URL)
+        svc = Service(tmp_path_factory.mktemp("prod"), POSTGRES_URL, REDIS_URL,
+                      max_point_steps=200_000)
     svc.start()
     yield svc
     svc.stop()
@@ -132,6 +134,21 @@ def test_bad_frame_requests_are_problems(service, trained, params, status, text)
         assert text in r.json()["detail"]
 
 
+def test_a_deform_that_would_cost_too_much_integration_is_refused_up_front(service, trained):
+    sid, _ = trained
+    cloud = io.BytesIO()
+    np.save(cloud, np.random.default_rng(0).uniform(-0.3, 0.3, (5000, 3)))
+    with service.client() as c:
+        many = c.post(f"/sequences/{sid}/deform", files={"file": ("s.npy", cloud.getvalue())},
+                      data={"t": json.dumps([0.5 + 0.01 * i for i in range(40)]),
+                            "format": "npy"})
+        one = c.post(f"/sequences/{sid}/deform", files={"file": ("s.npy", cloud.getvalue())},
+                     data={"t": "0.5", "format": "npy"})
+    assert many.status_code == 422 and many.headers["content-type"] == "application/problem+json"
+    assert "5,000 points over" in many.json()["detail"] and "200,000" in many.json()["detail"]
+    assert one.status_code == 200 and npy(one.content).shape == (5000, 3)
+
+
 def test_a_pair_without_correspondences_gets_estimated_ones(service):
     # The user path with nothing but two meshes: the worker estimates, reports and trains.
     with service.client() as c:
@@ -147,6 +164,42 @@ def test_a_pair_without_correspondences_gets_estimated_ones(service):
         points = c.get(f"/sequences/{body['id']}/frame", params={"t": 0.5, "kind": "points",
                                                                  "format": "npy"})
         assert points.status_code == 200 and npy(points.content).shape == (162, 3)
+
+
+def _unmatchable_clouds() -> list[tuple[str, bytes]]:
+    """A sphere's vertices and a box of random points: no estimate passes the checks."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
+    box = np.random.default_rng(0).uniform(-0.3, 0.3, (600, 3))
+    files = []
+    for i, pts in enumerate((sphere, box)):
+        buf = io.BytesIO()
+        np.save(buf, pts)
+        files.append((f"k{i}.npy", buf.getvalue()))
+    return files
+
+
+def test_untrustworthy_estimated_matches_train_without_them_by_default(service):
+    with service.client() as c:
+        r = upload(c, _unmatchable_clouds(), json.dumps({"options": {"preset": "draft",
+                                                                     "budget_s": 2}}))
+        body = wait_status(c, r.json()["id"], {"ready", "failed"})
+        assert body["status"] == "ready", body
+        (record,) = body["matches"]
+        assert record["origin"] == "none" and record["count"] == 0
+        assert re.search(r"only \d+ of 642 passed the consistency checks", record["reason"])
+        assert "trained without matches" in record["reason"]
+        mesh = c.get(f"/sequences/{body['id']}/frame", params={"t": 0.5, "resolution": 32})
+        assert mesh.status_code == 200
+
+
+def test_the_old_refusal_is_there_for_who_asks_for_it(service):
+    with service.client() as c:
+        r = upload(c, _unmatchable_clouds(), json.dumps(
+            {"options": {"preset": "draft", "budget_s": 2, "unreliable_matches": "refuse"}}))
+        body = wait_status(c, r.json()["id"], {"ready", "failed"})
+    assert body["status"] == "failed"
+    assert re.search(r"could not estimate reliable correspondences: only \d+ of 642",
+                     body["error"])
 
 
 def test_a_pair_can_be_trained_without_matches(service):
@@ -166,7 +219,7 @@ def test_a_pair_can_be_trained_without_matches(service):
         body = wait_status(c, sid, {"ready", "failed"})
         assert body["status"] == "ready", body
         assert body["matches"] == [{"pair": 0, "origin": "none", "count": 0,
-                                    "mean_confidence": None}]
+                                    "mean_confidence": None, "reason": None}]
         mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "mesh",
                                                         "resolution": 32, "format": "json"})
         assert mesh.status_code == 200, mesh.text

@@ -11,6 +11,7 @@ from fastapi import APIRouter, File, Form, Header, Query, Request, Response, Upl
 from fastapi.concurrency import run_in_threadpool
 
 from core import artifact
+from core.advect import TooMuchWork, integration_steps
 from core.frames import deform, frame_at
 from core.io import MEDIA_TYPES, read_keyframe, write_frame
 
@@ -91,7 +92,8 @@ async def get_frame(
 
     def render() -> bytes:
         frame = frame_at(model, float(t), kind, resolution=resolution,
-                         largest_only=largest_only, source_keyframe=source_keyframe)
+                         largest_only=largest_only, source_keyframe=source_keyframe,
+                         max_point_steps=settings.max_point_steps)
         return write_frame(frame.vertices, frame.faces, format,
                            {"t": t, "kind": kind, "extrapolated": extrapolated})
     body, cached = await run_in_threadpool(request.app.state.frames.get_or_make, key, render)
@@ -138,6 +140,11 @@ async def deform_upload(
     if len(kf.vertices) > settings.max_deform_points:
         raise ProblemError(422, f"{len(kf.vertices)} points exceed the deform limit of "
                                 f"{settings.max_deform_points}")
+
+    start = float(model.timeline.times[keyframe])
+    steps = sum(integration_steps(model.timeline, start, x) for x in times)
+    if steps * len(kf.vertices) > settings.max_point_steps:  # before any of it is done
+        raise TooMuchWork(len(kf.vertices), steps, settings.max_point_steps)
 
     def run() -> bytes:
         outs = [deform(model, kf.vertices, keyframe, x) for x in times]
