@@ -54,6 +54,7 @@ def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) ->
         # Keep the vertices too: they carry the detail a random sample can miss.
         pts = np.concatenate([pts, kf.vertices])
         normals = np.concatenate([normals, np.asarray(mesh.vertex_normals)])
+        normals *= _outward_sign(mesh)
     else:
         take = rng.permutation(len(kf.vertices))[:size]
         pts = kf.vertices[take]
@@ -64,6 +65,18 @@ def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) ->
         normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     return SurfacePool(to(pts), None if normals is None else to(normals), to(sigma),
                        cKDTree(pts))
+
+
+def _outward_sign(mesh: trimesh.Trimesh) -> float:
+    """-1 for a mesh wound inward: its face normals would fight φ's outward initialisation.
+
+    A closed mesh says so by its signed volume; an open one (a cut, a scan) by whether its
+    normals point away from its centroid on the whole, area-weighted.
+    """
+    if mesh.is_watertight:
+        return -1.0 if mesh.volume < 0 else 1.0
+    away = np.einsum("ij,ij->i", mesh.face_normals, mesh.triangles_center - mesh.centroid)
+    return -1.0 if float(np.sum(away * mesh.area_faces)) < 0 else 1.0
 
 
 def local_sigma(points: np.ndarray, knn: int) -> np.ndarray:
