@@ -24,10 +24,14 @@ run: install
 demo: install
 	$(BIN)/python -m bench.demo --out demo-out
 
+# The default suite, then bounded runs of the slow chaos and fuzz tests (the README's
+# reliability figures come from their full runs: pytest -m slow).
 test: install-dev
 	bash scripts/ensure-services.sh
 	bash scripts/ensure-chromium.sh
 	$(BIN)/python -m pytest
+	FOURDEFORM_CHAOS_KILLS=8 FOURDEFORM_FUZZ_EXAMPLES=25 \
+		$(BIN)/python -m pytest -m slow tests/test_chaos.py tests/test_fuzz.py
 
 bench: install-dev
 	$(BIN)/python -m bench.quality

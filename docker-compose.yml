@@ -40,6 +40,7 @@ services:
   api:
     build: .
     environment: *env
+    restart: unless-stopped
     ports: ["8000:8000"]
     depends_on:
       migrate: {condition: service_completed_successfully}
@@ -53,6 +54,9 @@ services:
   worker:
     build: .
     environment: *env
+    # Its reaper stops a worker whose pool cannot start a job (FOURDEFORM_JOB_START_TIMEOUT_S);
+    # the restart policy brings up a fresh one, and the job row sends the job again.
+    restart: unless-stopped
     command: ["celery", "-A", "worker.celery_app", "worker", "--queues", "train",
               "--concurrency", "1", "--pool", "prefork", "--loglevel", "INFO"]
     depends_on:

@@ -151,6 +151,10 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             candidates.insert(2, ("linear interpolation", lerp, sc.faces[0]))
         for method, v, f in candidates:
             add(method, "area", surface_area(v, f))
+        if t in sc.key_times and eval_times:
+            # The keyframes are the truth at their times: the methods' SAσ spans them too.
+            k = int(np.flatnonzero(sc.key_times == t)[0])
+            add("ground truth", "area", surface_area(sc.keyframes[k], sc.faces[k]))
         if t in eval_times:
             gt = sc.gt_verts[eval_times.index(t)]
             add("ground truth", "area", surface_area(gt, sc.faces[0]))

@@ -79,7 +79,7 @@ def test_killing_the_pool_process_again_and_again_stalls_no_job(tmp_path):
     svc.start()
     import redis
     broker = redis.Redis.from_url(REDIS_URL)
-    kills, waits, deepest = 0, [], 0
+    kills, waits, deepest, killed = 0, [], 0, set()
     try:
         with svc.client() as c:
             ids = [upload(c, sphere_files(0.1 * (i + 1)), MANIFEST).json()["id"]
@@ -89,15 +89,19 @@ def test_killing_the_pool_process_again_and_again_stalls_no_job(tmp_path):
             while kills < KILLS and time.time() < deadline:
                 deepest = max(deepest, broker.llen("train"))
                 states = [c.get(f"/sequences/{i}").json() for i in ids]
-                running = [s for s in states if s["status"] == "training"
-                           and s["progress"].get("elapsed_s", 0) > 1]
+                # A job that a pool process is training now: this attempt, not an old one
+                # whose row still says "training" until its lease lapses.
+                running = [(s["id"], s["attempts"]) for s in states
+                           if s["status"] == "training" and s["progress"].get("elapsed_s", 0) > 1
+                           and s["progress"].get("attempt") == s["attempts"]
+                           and (s["id"], s["attempts"]) not in killed]
                 if running:
                     waits.append(time.time() - killed_at)  # kill to the next job training
                     for child in pool_processes(svc.worker.pid):
                         os.kill(child, signal.SIGKILL)
+                    killed.add(running[0])
                     kills += 1
                     killed_at = time.time()
-                    time.sleep(1)
                 elif time.time() - killed_at > 60:
                     raise AssertionError(f"no job trained for 60 s after kill {kills}: {states}")
                 if all(s["status"] == "ready" for s in states):
@@ -111,6 +115,7 @@ def test_killing_the_pool_process_again_and_again_stalls_no_job(tmp_path):
           f"{max(waits[1:], default=0):.1f} s at most; deepest queue {deepest}; "
           f"attempts {[f['attempts'] for f in finals]}")
     assert kills >= min(KILLS, 8)
+    assert sum(f["attempts"] for f in finals) >= len(ids) + kills  # every kill cost an attempt
     assert all(f["status"] == "ready" for f in finals), finals
     assert deepest <= len(ids), f"{deepest} messages queued for {len(ids)} jobs"
 

@@ -35,7 +35,8 @@ def _model():
 def test_coarse_to_fine_mesh_is_exact_and_cheap():
     verts, faces, stats = implicit_mesh_normalised(_model(), 0.5, resolution=96)
     area = surface_area(verts, faces)
-    assert area == np.float64(area)
+    import trimesh as _trimesh
+    assert abs(area - _trimesh.Trimesh(verts, faces, process=False).area) < 1e-9
     assert abs(area - 4 * np.pi * (0.2 ** 2 + 0.1 ** 2)) < 0.02
     assert stats.evaluated < 0.5 * stats.dense
     # outward normals: positive volume
