@@ -133,6 +133,20 @@ def pool_processes(worker_pid: int) -> list[int]:
     return [p for p in children(worker_pid) if b"worker.reaper" not in _cmdline(p)]
 
 
+def alive(pid: int) -> bool:
+    """True while the process runs; a zombie is dead, only not yet waited for."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def unmatchable_clouds() -> tuple[np.ndarray, np.ndarray]:
+    """A sphere's 642 vertices and a box of random points: no estimate passes the checks."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
+    return sphere, np.random.default_rng(0).uniform(-0.3, 0.3, (600, 3))
+
+
 def _cmdline(pid: int) -> bytes:
     try:
         return Path(f"/proc/{pid}/cmdline").read_bytes()

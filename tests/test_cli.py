@@ -7,6 +7,7 @@ import numpy as np
 import trimesh
 
 from core.io import read_keyframe_file
+from service_harness import unmatchable_clouds
 
 
 def _run(*args, check=True):
@@ -57,10 +58,10 @@ def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path):
 
 
 def _unmatchable_clouds(tmp_path) -> list[str]:
-    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
-    np.save(tmp_path / "k0.npy", sphere)
-    np.save(tmp_path / "k1.npy", np.random.default_rng(0).uniform(-0.3, 0.3, (600, 3)))
-    return [str(tmp_path / "k0.npy"), str(tmp_path / "k1.npy")]
+    paths = [tmp_path / "k0.npy", tmp_path / "k1.npy"]
+    for path, pts in zip(paths, unmatchable_clouds()):
+        np.save(path, pts)
+    return [str(p) for p in paths]
 
 
 def test_every_correspondence_choice_of_the_api_is_on_the_command_line(tmp_path):

@@ -12,6 +12,7 @@ from core.correspondence.functional_map import map_to_functional, nearest_orthog
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.surface import build_surface
 from core.keyframes import InvalidInput, Keyframe, PairCorrespondence, Sequence
+from service_harness import unmatchable_clouds
 
 
 def _rot(axis, deg):
@@ -188,9 +189,7 @@ def test_the_match_summary_says_where_each_pair_s_matches_came_from():
 
 
 def _unmatchable_pair() -> list[Keyframe]:
-    """A sphere's vertices and a box of random points: no map between them passes the checks."""
-    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
-    return [Keyframe(sphere), Keyframe(np.random.default_rng(0).uniform(-0.3, 0.3, (600, 3)))]
+    return [Keyframe(pts) for pts in unmatchable_clouds()]
 
 
 def test_a_pair_without_trustworthy_matches_is_trained_without_them_and_says_why():

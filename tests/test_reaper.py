@@ -5,13 +5,13 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 from sqlalchemy.orm import sessionmaker
 
 from app.db import Base, SequenceRow, make_engine, utcnow
 from app.jobs import JobStore
+from service_harness import alive
 from worker.reaper import Reaper, pool_processes
 
 
@@ -28,13 +28,6 @@ def _queued(store: JobStore) -> str:
         row = SequenceRow(times=[0.0, 1.0], keyframes=[], options={}, progress={})
         s.add(row)
     return row.id
-
-
-def _alive(pid: int) -> bool:
-    try:  # a zombie is dead, only not yet waited for by its parent
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
-    except (OSError, IndexError):
-        return False
 
 
 def _status(store: JobStore, sid: str) -> str:
@@ -69,9 +62,9 @@ def test_a_job_received_and_not_claimed_in_time_stops_the_stuck_worker(
     assert store.worker_health(within_s=60).stalled == 1  # /readyz says so
     parent_with_a_child.wait(timeout=10)  # killed, for its supervisor to start a new one
     deadline = time.time() + 10
-    while _alive(child) and time.time() < deadline:
+    while alive(child) and time.time() < deadline:
         time.sleep(0.05)
-    assert not _alive(child), "the stuck pool process lives on"
+    assert not alive(child), "the stuck pool process lives on"
     assert _status(store, sid) == "queued"  # for the next worker's reaper to send again
 
 

@@ -13,7 +13,7 @@ import trimesh
 
 from conftest import needs
 from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, npy, sphere_files,
-                             upload, wait_status)
+                             unmatchable_clouds, upload, wait_status)
 
 TRAIN = draft_manifest(6)
 
@@ -167,11 +167,8 @@ def test_a_pair_without_correspondences_gets_estimated_ones(service):
 
 
 def _unmatchable_clouds() -> list[tuple[str, bytes]]:
-    """A sphere's vertices and a box of random points: no estimate passes the checks."""
-    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
-    box = np.random.default_rng(0).uniform(-0.3, 0.3, (600, 3))
     files = []
-    for i, pts in enumerate((sphere, box)):
+    for i, pts in enumerate(unmatchable_clouds()):
         buf = io.BytesIO()
         np.save(buf, pts)
         files.append((f"k{i}.npy", buf.getvalue()))

@@ -16,8 +16,8 @@ import pytest
 from worker.reaper import children
 
 from conftest import needs
-from service_harness import (POSTGRES_URL, REDIS_URL, ROOT, Service, draft_manifest, free_port,
-                             pool_processes, sphere_files, upload, wait_status)
+from service_harness import (POSTGRES_URL, REDIS_URL, ROOT, Service, alive, draft_manifest,
+                             free_port, pool_processes, sphere_files, upload, wait_status)
 
 START_TIMEOUT_S = 4
 
@@ -110,10 +110,9 @@ def _serve_worker(serve_pid: int, timeout: float = 60) -> int:
         for pid in children(serve_pid):
             try:
                 cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
-                state = Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0]
             except OSError:
                 continue
-            if b"celery" in cmd and state != "Z":
+            if b"celery" in cmd and alive(pid):
                 return pid
         time.sleep(0.2)
     raise AssertionError("serve started no worker")

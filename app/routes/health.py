@@ -29,8 +29,8 @@ def readyz(request: Request, store: StoreDep, settings: SettingsDep):
             checks["worker"] = "ok"
         elif health.live:
             checks["worker"] = (f"stalled: a job handed to the worker was not started within "
-                                f"{settings.job_start_timeout_s:g} s; its pool process is being "
-                                f"replaced")
+                                f"{settings.job_start_timeout_s:g} s; the worker is stopped for its "
+                                f"supervisor to restart")
         else:
             checks["worker"] = "no live worker"
         # Informative, not a failure: a reaper that met a database outage counts it here.
