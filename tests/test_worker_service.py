@@ -44,6 +44,33 @@ def _stored_sequence(store) -> str:
     return row.id
 
 
+def _run_with_a_reaper(store, sid: str) -> tuple[str, list[list[str]]]:
+    """Run the job while a reaper races it every 0.3 s; (outcome, what each round re-sent)."""
+    import worker.service as service
+    reaped: list[list[str]] = []
+    stop = threading.Event()
+
+    def reaper() -> None:
+        while not stop.wait(0.3):
+            reaped.append(store.reap(max_attempts=3, requeue_after_s=3600, in_broker=0))
+
+    thread = threading.Thread(target=reaper)
+    thread.start()
+    try:
+        return service.run_training(sid, "w1"), reaped
+    finally:
+        stop.set()
+        thread.join()
+
+
+def _assert_kept(store, sid: str, outcome: str, reaped: list[list[str]]) -> None:
+    from worker.service import Outcome
+    with store.sessions() as s:
+        row = s.get(SequenceRow, sid)
+    assert not any(reaped), f"the reaper took the job away: {reaped}"
+    assert outcome == Outcome.READY and row.status == "ready" and row.attempts == 1
+
+
 def test_a_set_up_slower_than_the_lease_keeps_the_job(short_lease, monkeypatch):
     import worker.service as service
     store = short_lease
@@ -55,21 +82,23 @@ def test_a_set_up_slower_than_the_lease_keeps_the_job(short_lease, monkeypatch):
         return real_load(*args, **kwargs)
 
     monkeypatch.setattr(service, "load_sequence", slow_load)
-    reaped: list[list[str]] = []
-    stop = threading.Event()
+    _assert_kept(store, sid, *_run_with_a_reaper(store, sid))
 
-    def reaper() -> None:
-        while not stop.wait(0.3):
-            reaped.append(store.reap(max_attempts=3, requeue_after_s=3600, in_broker=0))
 
-    thread = threading.Thread(target=reaper)
-    thread.start()
-    try:
-        outcome = service.run_training(sid, "w1")
-    finally:
-        stop.set()
-        thread.join()
-    with store.sessions() as s:
-        row = s.get(SequenceRow, sid)
-    assert not any(reaped), f"the reaper took the job away: {reaped}"
-    assert outcome == service.Outcome.READY and row.status == "ready" and row.attempts == 1
+def test_a_final_write_retried_through_an_outage_longer_than_the_lease_keeps_the_job(
+        short_lease, monkeypatch):
+    from sqlalchemy.exc import OperationalError
+    store = short_lease
+    sid = _stored_sequence(store)
+    real_put = store.put_blob
+    back_at = []
+
+    def put_during_outage(sequence_id, name, data):
+        back_at.append(back_at[0] if back_at else time.monotonic() + 3.0)
+        if name == "model" and time.monotonic() < back_at[0]:
+            raise OperationalError("INSERT", {}, Exception("the database is away"))
+        return real_put(sequence_id, name, data)
+
+    monkeypatch.setattr(store, "put_blob", put_during_outage)
+    monkeypatch.setattr("worker.service.job_store", lambda: store)
+    _assert_kept(store, sid, *_run_with_a_reaper(store, sid))

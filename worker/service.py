@@ -157,13 +157,12 @@ class JobRun:
         c = self.claim
         t0 = time.perf_counter()
         try:
-            with self.lease:
-                seq = load_sequence(self.store, c.id, c.n_keyframes, c.times, c.options)
-                cfg = train_config(c.options).with_overrides(
-                    checkpoint_every_s=self.settings.checkpoint_every_s)
-                result = train(seq, cfg, on_progress=self.on_progress,
-                               on_checkpoint=self.on_checkpoint,
-                               resume_from=self.store.get_blob(c.id, CHECKPOINT))
+            seq = load_sequence(self.store, c.id, c.n_keyframes, c.times, c.options)
+            cfg = train_config(c.options).with_overrides(
+                checkpoint_every_s=self.settings.checkpoint_every_s)
+            result = train(seq, cfg, on_progress=self.on_progress,
+                           on_checkpoint=self.on_checkpoint,
+                           resume_from=self.store.get_blob(c.id, CHECKPOINT))
         except TrainingCancelled:
             self.store.finish(c.id, self.worker, "cancelled", progress=self.latest or None)
             return Outcome.CANCELLED
@@ -209,7 +208,9 @@ def run_training(sequence_id: str, worker: str) -> str:
     claim = store.claim(sequence_id, worker, settings.lease_s, settings.max_attempts)
     if claim is None:
         return Outcome.NOT_CLAIMED
-    return JobRun(store, claim, worker).train()
+    run = JobRun(store, claim, worker)
+    with run.lease:  # held to the last write: a final write retried through an outage included
+        return run.train()
 
 
 def progress_dict(p: Progress, attempt: int) -> dict:
