@@ -15,6 +15,7 @@ import numpy as np
 import torch
 import trimesh
 from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError
 from skimage import measure
 
 from .advect import advect_normalised, check_carried
@@ -54,12 +55,27 @@ def _motion_box(model: ShapeModel, t: float, margin: float) -> tuple[np.ndarray,
     else:
         k = model.timeline.nearest_keyframe(t)
         verts = model.keyframes[k].vertices
-        take = np.linspace(0, len(verts) - 1, min(len(verts), 2000)).astype(np.int64)
-        x = torch.as_tensor(model.normalisation.forward(verts[take]), dtype=torch.float32)
+        x = torch.as_tensor(model.normalisation.forward(verts[box_rows(verts)]),
+                            dtype=torch.float32)
         moved = advect_normalised(model, x, float(model.timeline.times[k]), t).numpy()
     lo, hi = moved.min(0), moved.max(0)
     pad = margin * float((hi - lo).max()) + 1e-3
     return lo - pad, hi + pad
+
+
+def box_rows(verts: np.ndarray, sample: int = 2000) -> np.ndarray:
+    """Rows that stand for a keyframe when its box is carried: an even sample and its hull.
+
+    The sample alone can miss a thin extremity (a fingertip, the tip of a held tool) that
+    then falls outside the box and is clipped; the convex hull's vertices are the points
+    that can bound the box, so they are always kept.
+    """
+    take = np.linspace(0, len(verts) - 1, min(len(verts), sample)).astype(np.int64)
+    try:
+        hull = ConvexHull(verts).vertices
+    except QhullError:  # flat or degenerate input: every point may be extreme
+        hull = np.arange(len(verts)) if len(verts) <= 4 * sample else take
+    return np.union1d(take, hull)
 
 
 def implicit_mesh_normalised(model: ShapeModel, t: float, resolution: int = 128,

@@ -46,3 +46,17 @@ def test_coarse_to_fine_mesh_is_exact_and_cheap():
     assert len(mesh.split(only_watertight=False)) == 2
     v1, f1 = largest_component(verts, faces)
     assert abs(surface_area(v1, f1) - 4 * np.pi * 0.04) < 0.02
+
+
+def test_the_mesh_box_keeps_a_thin_extremity_the_even_sample_misses():
+    from core.meshing import box_rows
+    rng = np.random.default_rng(0)
+    body = rng.normal(size=(10_000, 3)) * 0.1
+    body[4_322] = [2.0, 0.0, 0.0]           # a fingertip: one vertex, between sampled rows
+    even = np.linspace(0, len(body) - 1, 2000).astype(np.int64)
+    assert 4_322 not in even
+    rows = box_rows(body)
+    assert 4_322 in rows
+    assert np.allclose(body[rows].max(0), body.max(0)) and np.allclose(body[rows].min(0), body.min(0))
+    flat = np.c_[rng.uniform(size=(50, 2)), np.zeros(50)]   # degenerate for Qhull
+    assert np.array_equal(box_rows(flat), np.arange(50))
