@@ -5,7 +5,10 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, Field
+
+from core.frames import kind_for
 
 from .db import SequenceRow
 
@@ -53,6 +56,14 @@ class SequenceOut(BaseModel):
     matches: list[PairMatchesOut] | None = Field(
         description="per pair, what training used (set once ready); a pair with origin none "
                     "serves implicit meshes only")
+    default_kind: Literal["mesh", "advected"] = Field(
+        description="the kind a frame request without `kind` gets: advected where the "
+                    "keyframes are meshes and every pair has matches (known once ready), "
+                    "else the implicit mesh")
+    up_axis: Literal["x", "y", "z"] = Field(
+        description="the keyframes' up axis for viewers: options.up_axis, else the axis "
+                    "along which the first keyframe is clearly longest (1.2× the others), "
+                    "else y")
     links: dict[str, str]
 
     @staticmethod
@@ -68,8 +79,24 @@ class SequenceOut(BaseModel):
             progress=row.progress or {}, attempts=row.attempts, error=row.error,
             cancel_requested=row.cancel_requested, train_seconds=row.train_seconds,
             matches=row.matches,
+            default_kind=kind_for(all(k["kind"] == "mesh" for k in row.keyframes),
+                                  any(m["origin"] == "none" for m in row.matches or [])),
+            up_axis=(row.options or {}).get("up_axis") or up_axis_of(row.keyframes[0]),
             links={"self": base, "frame": f"{base}/frame", "model": f"{base}/model",
                    "cancel": f"{base}/cancel", "deform": f"{base}/deform"})
+
+
+def up_axis_of(summary: dict, clearly: float = 1.2) -> str:
+    """The axis along which a keyframe (its stored summary) is clearly longest, else y.
+
+    A standing body is longest along its height; a shape about as wide as it is tall says
+    nothing, and then glTF's convention (Y up) is kept.
+    """
+    lo, hi = np.asarray(summary["bounds"], dtype=float)
+    extent = hi - lo
+    axis = int(np.argmax(extent))
+    others = np.delete(extent, axis)
+    return "xyz"[axis] if extent[axis] >= clearly * others.max() else "y"
 
 
 class SequenceList(BaseModel):

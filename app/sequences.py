@@ -21,7 +21,7 @@ from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence
 MAX_BUDGET_S = 3600.0
 
 
-class TrainingOptions(BaseModel):
+class SequenceOptions(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     preset: Literal["draft", "default", "high"] = "default"
@@ -33,6 +33,10 @@ class TrainingOptions(BaseModel):
         "train_without", description="a pair whose estimated matches cannot be trusted: train "
                                      "it without matches (its reason is in `matches`), or "
                                      "refuse the sequence (the job fails)")
+    up_axis: Literal["x", "y", "z"] | None = Field(
+        None, description="the keyframes' up axis, for viewers; default: the axis along "
+                          "which the first keyframe is clearly longest (a standing body's "
+                          "height), else y")
 
 
 class Manifest(BaseModel):
@@ -48,7 +52,7 @@ class Manifest(BaseModel):
                           "'none' (train without matches: implicit meshes only) or null "
                           "(estimated)")
     correspondence_fraction: float | None = Field(None, gt=0, le=1)
-    options: TrainingOptions = Field(default_factory=TrainingOptions)
+    options: SequenceOptions = Field(default_factory=SequenceOptions)
 
     @field_validator("times")
     @classmethod
@@ -111,7 +115,7 @@ def upload_name(filename: str | None, what: str) -> str:
 
 
 def train_config(options: dict) -> TrainConfig:
-    opts = TrainingOptions(**options)
+    opts = SequenceOptions(**options)
     overrides: dict = {"seed": opts.seed, "unreliable_matches": opts.unreliable_matches}
     if opts.budget_s is not None:
         overrides["budget_s"] = opts.budget_s
@@ -191,4 +195,4 @@ def request_hash(parts: list[bytes]) -> str:
     return h.hexdigest()
 
 
-__all__ = ["Manifest", "TrainingOptions", "build_sequence", "train_config", "PRESETS"]
+__all__ = ["Manifest", "SequenceOptions", "build_sequence", "train_config", "PRESETS"]

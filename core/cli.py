@@ -100,6 +100,8 @@ def cmd_frame(args: argparse.Namespace) -> int:
         frame = frame_at(model, args.t, args.kind, resolution=args.resolution,
                          largest_only=args.largest_only)
         verts, faces = frame.vertices, frame.faces
+        if args.kind is None:
+            print(f"kind: {frame.kind}", file=sys.stderr)
         if frame.extrapolated:
             print(f"note: t={args.t} lies outside the keyframes "
                   f"[{model.timeline.start}, {model.timeline.end}] (extrapolated)",
@@ -136,7 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser("frame", help="write the shape at time t")
     f.add_argument("model")
     f.add_argument("--t", type=float, required=True)
-    f.add_argument("--kind", default="mesh", choices=["mesh", "points", "advected"])
+    f.add_argument("--kind", choices=["mesh", "points", "advected"],
+                   help="default: advected for mesh keyframes all trained with matches, "
+                        "else the implicit mesh")
     f.add_argument("--resolution", type=int, default=128)
     f.add_argument("--largest-only", action="store_true")
     f.add_argument("--points", help="advect your own points/mesh aligned with --keyframe")

@@ -22,6 +22,24 @@ from .model import ShapeModel
 KINDS = ("mesh", "points", "advected")
 
 
+def default_kind(model: ShapeModel) -> str:
+    """What a caller who names no kind gets: the advected mesh where it exists, else φ's.
+
+    Where the keyframes are meshes and every pair was trained with matches, the advected
+    mesh is the more faithful output (measured on a 13k-vertex mocap pair at the captured
+    in-betweens: Chamfer 0.75× and SAσ 1.12× linear interpolation's, against 0.62× and
+    4.2–6.6× for the 128³ implicit mesh; README) and it is done sooner in training. Point
+    clouds have no faces to advect, and a pair trained without matches carries no points,
+    so those get the implicit mesh.
+    """
+    return kind_for(all(kf.is_mesh for kf in model.keyframes), bool(model.unmatched_pairs))
+
+
+def kind_for(meshes: bool, unmatched: bool) -> str:
+    """``default_kind`` from what is known of a sequence without its model."""
+    return "advected" if meshes and not unmatched else "mesh"
+
+
 @dataclass
 class Frame:
     t: float
@@ -32,10 +50,12 @@ class Frame:
     source_keyframe: int | None = None
 
 
-def frame_at(model: ShapeModel, t: float, kind: str = "mesh", resolution: int = 128,
+def frame_at(model: ShapeModel, t: float, kind: str | None = None, resolution: int = 128,
              largest_only: bool = False, source_keyframe: int | None = None,
              max_point_steps: int | None = None) -> Frame:
-    """The shape at t; ``max_point_steps`` bounds the integration (``TooMuchWork``)."""
+    """The shape at t (``default_kind`` when no kind is named); ``max_point_steps`` bounds
+    the integration (``TooMuchWork``)."""
+    kind = default_kind(model) if kind is None else kind
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {', '.join(KINDS)}")
     if not np.isfinite(t):

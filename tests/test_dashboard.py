@@ -47,6 +47,9 @@ def test_upload_watch_and_view(tmp_path):
             page.wait_for_selector("#job-status.ready", timeout=120_000)
             page.wait_for_selector("#viewer[data-loaded='true']", timeout=60_000)
             assert "0→1 given 642" in page.text_content("#job-matches")  # same vertex order
+            # The sequence's defaults: meshes trained with matches are shown advected.
+            assert page.input_value("#kind") == "advected"
+            assert page.input_value("#up") == "y"
             with page.expect_download(timeout=30_000) as download:
                 page.click("#job-model")
             model_bytes = open(download.value.path(), "rb").read()
@@ -64,7 +67,7 @@ def test_upload_watch_and_view(tmp_path):
         from PIL import Image
         img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
         background = np.median(img.reshape(-1, 3), axis=0)
-        # The viewer's background is a soft gradient; the shape is a saturated blue.
+        # The viewer's background is a soft gradient; the shape is saturated (orange: advected).
         shape = (np.abs(img - background).sum(-1) > 60).mean()
         assert shape > 0.01, f"only {shape:.2%} of the canvas differs from the background"
     finally:

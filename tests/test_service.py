@@ -104,18 +104,44 @@ def test_frames_inside_and_beyond_the_keyframes(service, trained):
         beyond = npy(r.content).mean(0)
         assert beyond[0] == pytest.approx(0.39, abs=0.06)
         assert np.abs(beyond[1:]).max() < 0.06
-        mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "resolution": 32})
+        mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "kind": "mesh",
+                                                        "resolution": 32})
         assert mesh.status_code == 200 and mesh.headers["content-type"] == "model/gltf-binary"
         assert mesh.headers["x-cache"] == "miss"
         loaded = trimesh.load(trimesh.util.wrap_as_stream(mesh.content), file_type="glb")
         assert sum(len(g.faces) for g in loaded.geometry.values()) > 50
-        cached = c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "resolution": 32})
+        cached = c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "kind": "mesh",
+                                                          "resolution": 32})
         assert cached.headers["x-cache"] == "hit" and cached.content == mesh.content
-        assert c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "resolution": 32},
+        assert c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "kind": "mesh",
+                                                        "resolution": 32},
                      headers={"If-None-Match": cached.headers["etag"]}).status_code == 304
         adv = c.get(f"/sequences/{sid}/frame", params={"t": 0.7, "kind": "advected",
                                                         "format": "json"}).json()
         assert len(adv["faces"]) == 320 and adv["t"] == 0.7
+        # Mesh keyframes trained with matches: a frame that names no kind is advected.
+        body = c.get(f"/sequences/{sid}").json()
+        assert body["default_kind"] == "advected" and body["up_axis"] == "y"
+        plain = c.get(f"/sequences/{sid}/frame", params={"t": 0.7, "format": "json"})
+        assert plain.headers["x-kind"] == "advected" and plain.json() == adv
+
+
+def test_the_up_axis_is_the_keyframes_height_unless_the_manifest_says(service):
+    tall = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    tall.vertices[:, 2] *= 3.0                        # a Z-up capture: longest along z
+    files = [(f"k{i}.ply", trimesh.Trimesh(tall.vertices + [0.1 * i, 0, 0], tall.faces)
+              .export(file_type="ply")) for i in (0, 1)]
+    with service.client() as c:
+        for options, up in (({}, "z"), ({"up_axis": "x"}, "x")):
+            manifest = json.dumps({"correspondences": "same_order",
+                                   "options": {"preset": "draft", "steps": 10, **options}})
+            r = upload(c, files, manifest)
+            assert r.status_code == 202, r.text
+            assert r.json()["up_axis"] == up
+            wait_status(c, r.json()["id"], {"ready", "failed"})
+            assert c.delete(f"/sequences/{r.json()['id']}").status_code == 204
+        bad = upload(c, files, json.dumps({"options": {"up_axis": "w"}}))
+        assert bad.status_code == 422 and "up_axis" in bad.text
 
 
 @pytest.mark.parametrize("params,status,text", [
@@ -221,6 +247,9 @@ def test_a_pair_can_be_trained_without_matches(service):
                                                         "resolution": 32, "format": "json"})
         assert mesh.status_code == 200, mesh.text
         assert len(mesh.json()["faces"]) > 0
+        assert body["default_kind"] == "mesh"
+        plain = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "resolution": 32})
+        assert plain.status_code == 200 and plain.headers["x-kind"] == "mesh"
         # Carried points would not follow the surface: a 409 that says what to ask for.
         points = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "points"})
         moved = c.post(f"/sequences/{sid}/deform", data={"t": "0.5"},

@@ -12,7 +12,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from core import artifact
 from core.advect import TooMuchWork, integration_steps
-from core.frames import deform, frame_at
+from core.frames import default_kind, deform, frame_at
 from core.io import MEDIA_TYPES, read_keyframe, write_frame
 
 from ..db import SequenceRow
@@ -67,7 +67,9 @@ def _check_t(row: SequenceRow, t: float, window: float) -> bool:
 async def get_frame(
     sequence_id: str, request: Request, store: StoreDep, settings: SettingsDep,
     t: Annotated[float, Query(description="time, in the keyframes' units")],
-    kind: Literal["mesh", "points", "advected"] = "mesh",
+    kind: Annotated[Literal["mesh", "points", "advected"] | None, Query(
+        description="default: advected for mesh keyframes all trained with matches, else "
+                    "the implicit mesh (the kind served is in X-Kind)")] = None,
     format: Literal["glb", "ply", "obj", "npy", "json"] = "glb",
     resolution: Annotated[int, Query(ge=16, le=512)] = 128,
     largest_only: bool = False,
@@ -80,12 +82,14 @@ async def get_frame(
                                 f"{settings.max_resolution}")
     row, model_key, model = await run_in_threadpool(_ready_model, request, store, sequence_id)
     extrapolated = _check_t(row, t, settings.extrapolation_window)
+    kind = default_kind(model) if kind is None else kind
     if source_keyframe is not None and source_keyframe >= len(row.times):
         raise ProblemError(422, f"source_keyframe must be in 0..{len(row.times) - 1}")
     key = (sequence_id, model_key[1:], float(t), kind, format, resolution, largest_only,
            source_keyframe)
     etag = 'W/"' + hashlib.sha256(repr(key).encode()).hexdigest()[:32] + '"'
     headers = {"ETag": etag, "X-Extrapolated": "true" if extrapolated else "false",
+               "X-Kind": kind,
                "Cache-Control": "private, max-age=3600"}
     if etag_matches(if_none_match, etag):
         return Response(status_code=304, headers=headers)

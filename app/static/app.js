@@ -310,7 +310,9 @@ const viewer = (() => {
         frames.set(url, obj);
       }
       if (current) scene.remove(current);
-      obj.rotation.x = $("#up").value === "z" ? -Math.PI / 2 : 0;
+      // three.js is Y up: turn a Z-up or X-up capture so that it stands.
+      const up = $("#up").value;
+      obj.rotation.set(up === "z" ? -Math.PI / 2 : 0, 0, up === "x" ? Math.PI / 2 : 0);
       current = obj;
       scene.add(obj);
       if (!framed) frame(obj);
@@ -323,6 +325,7 @@ const viewer = (() => {
 
   function preview(s) {  // before training is done: the first keyframe as uploaded
     init();
+    $("#up").value = s.up_axis;
     frames.clear(); framed = false;
     show(`/sequences/${s.id}/keyframes/0`, "advected", "keyframe 0 (training not done yet)");
   }
@@ -352,6 +355,9 @@ const viewer = (() => {
     init();
     seq = s; framed = false; frames.clear();
     $("#viewer").dataset.loaded = "false";
+    // The sequence's own defaults: the most faithful kind it has, and its up axis.
+    $("#up").value = s.up_axis;
+    $("#kind").value = s.default_kind;
     // Extrapolation carries the end mesh with V: not past an end pair trained without matches.
     const unmatched = new Set((s.matches || []).filter((m) => m.origin === "none").map((m) => m.pair));
     const lo = unmatched.has(0) ? s.times[0] : s.extrapolation[0];
@@ -367,9 +373,7 @@ const viewer = (() => {
   slider.addEventListener("input", () => load(Number(slider.value)));
   $("#kind").addEventListener("change", () => { frames.clear(); load(Number(slider.value)); });
   $("#play").addEventListener("click", () => setPlaying(!playing));
-  $("#up").value = localStorage.getItem("fourdeform-up") || "y";
   $("#up").addEventListener("change", () => {
-    localStorage.setItem("fourdeform-up", $("#up").value);
     framed = false;
     load(Number(slider.value));
   });
