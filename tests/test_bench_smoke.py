@@ -49,3 +49,27 @@ def test_quality_benchmark_runs_and_draws_its_picture(shared_data, capsys, tmp_p
                   "--budget", "2", "--resolution", "32", "--pictures", str(tmp_path)])
     assert "ours (advected)" in capsys.readouterr().out
     assert (tmp_path / "pair.png").stat().st_size > 10_000
+
+
+def test_extrapolation_baselines_and_the_frames_they_are_scored_at():
+    import numpy as np
+    from bench.extrapolation import baselines, frames_beyond
+    times = np.arange(13) / 6.0                      # keys at 0.5 and 1.5, frames every 1/6
+    assert frames_beyond(times, 0.5, 1.5, 0.34) == [1, 2, 10, 11]
+    x0, x1 = np.zeros((2, 3)), np.array([[1.0, 0, 0], [0, 2.0, 0]])
+    after = baselines(x0, x1, 0.5, 1.5, 1.75)
+    assert np.allclose(after["hold the end keyframe"], x1)
+    assert np.allclose(after["constant velocity"], x1 * 1.25)
+    before = baselines(x0, x1, 0.5, 1.5, 0.25)
+    assert np.allclose(before["hold the end keyframe"], x0)
+    assert np.allclose(before["constant velocity"], -0.25 * x1)
+
+
+def test_extrapolation_benchmark_runs(shared_data, capsys):
+    from bench import extrapolation
+    extrapolation.main(["--data", str(shared_data / "human-5k"), "--budget", "2",
+                        "--resolution", "24"])
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if re.match(r"\| \d", line)]
+    assert len(rows) == 8                            # 2 frames after key 1 × 4 methods
+    assert sum("1.00×" in row for row in rows) >= 2  # hold is its own reference
