@@ -11,7 +11,8 @@ SAσ (×10) and vertex RMSE (cm) at the captured in-betweens (pair, sequence) fo
 mesh, our implicit mesh and the baselines measured in the same run (linear interpolation of
 all corresponding vertices where the keyframes share a vertex order; the nearest keyframe);
 then, for every scenario, where the source ends up: P-RMSE (cm) of source points carried to
-the last keyframe against their true positions, and CD/HD of the carried source mesh against
+the last keyframe against their true positions (with landing, ``core.landing``, and by the
+flow alone; the in-between rows list both advected meshes too), and CD/HD of the carried source mesh against
 the last keyframe. ``scans`` is the paper's S/R setting: train on the meshes of keys 0→1,
 then carry the depth scan of key 0 (never trained on) with V and score it against its true
 positions at key 1. Definitions in docs/metrics.md; units are metres. With ``--pictures`` a
@@ -142,8 +143,10 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
         a = (t - sc.key_times[p]) / (sc.key_times[p + 1] - sc.key_times[p])
         near = p if a < 0.5 else p + 1
         adv = frame_at(model, t, "advected")
+        flow = _flow_only(model, lambda: frame_at(model, t, "advected"))
         imp = frame_at(model, t, "mesh", resolution=resolution)
         candidates = [("ours (advected)", adv.vertices, adv.faces),
+                      ("ours (advected, flow only)", flow.vertices, flow.faces),
                       ("ours (implicit)", imp.vertices, imp.faces),
                       ("nearest keyframe", sc.keyframes[near], sc.faces[near])]
         if sc.same_topology:
@@ -182,18 +185,31 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
     return out
 
 
+def _flow_only(model, make):
+    """What ``make()`` returns with landing off (the paper's output: the flow alone)."""
+    kept, model.landing = model.landing, {}
+    try:
+        return make()
+    finally:
+        model.landing = kept
+
+
 def _where_the_source_ends(sc: Scenario, model) -> dict:
-    """P-RMSE of the carried source (or scan) and CD/HD of the carried mesh at the end."""
+    """P-RMSE of the carried source (or scan), with landing and by the flow alone, and
+    CD/HD of the carried mesh at the end."""
     t_end = float(sc.key_times[-1])
     moved = frame_at(model, t_end, "advected", source_keyframe=0)
+    flow = _flow_only(model, lambda: frame_at(model, t_end, "advected", source_keyframe=0))
     last = sc.keyframes[-1]
     if len(sc.truth) == 1:
         truth = sc.truth[0]
-        p_rmse = rmse(moved.vertices[truth.source], last[truth.target])
+        p_rmse, p_flow = (rmse(m.vertices[truth.source], last[truth.target])
+                          for m in (moved, flow))
     else:  # a sequence: vertex order is shared by construction of the data
-        p_rmse = rmse(moved.vertices, last)
+        p_rmse, p_flow = rmse(moved.vertices, last), rmse(flow.vertices, last)
     cd, hd = mesh_chamfer_hausdorff(moved.vertices, moved.faces, last, sc.faces[-1])
-    out = {"p_rmse_cm": 100 * p_rmse, "end_cd_x1e4": 1e4 * cd, "end_hd_x1e2": 1e2 * hd}
+    out = {"p_rmse_cm": 100 * p_rmse, "p_rmse_flow_cm": 100 * p_flow,
+           "end_cd_x1e4": 1e4 * cd, "end_hd_x1e2": 1e2 * hd}
     if sc.probe_points is not None:
         carried = deform(model, sc.probe_points, 0, t_end)
         out["scan_p_rmse_cm"] = 100 * rmse(carried, sc.probe_truth)
@@ -214,15 +230,16 @@ def table(results: list[dict]) -> str:
                        f"{fmt(m['HD x1e2'])} | {fmt(m['SAsigma x10'])} | {fmt(m['RMSE cm'])} |")
     out.append("")
     out.append("| scenario | train (s) | steps | source carried to the end: P-RMSE (cm) "
-               "| CD ×10⁴ | HD ×10² | scan carried (S/R): P-RMSE (cm), not moved |")
-    out.append("|---|---|---|---|---|---|---|")
+               "| flow only | CD ×10⁴ | HD ×10² | scan carried (S/R): P-RMSE (cm), not moved |")
+    out.append("|---|---|---|---|---|---|---|---|")
     for r in results:
         if "refused" in r:
             continue
         scan = (f"{r['scan_p_rmse_cm']:.2f}, {r['scan_still_p_rmse_cm']:.2f}"
                 if "scan_p_rmse_cm" in r else "—")
         out.append(f"| {r['scenario']} | {r['train_s']:.1f} | {r['steps']} | "
-                   f"{r['p_rmse_cm']:.2f} | {r['end_cd_x1e4']:.2f} | {r['end_hd_x1e2']:.2f} "
+                   f"{r['p_rmse_cm']:.2f} | {r['p_rmse_flow_cm']:.2f} | "
+                   f"{r['end_cd_x1e4']:.2f} | {r['end_hd_x1e2']:.2f} "
                    f"| {scan} |")
     return "\n".join(out)
 

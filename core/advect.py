@@ -7,6 +7,10 @@ keyframe, ``extrapolation="hold"`` keeps the boundary field V(·, s∈{0,1}) (st
 default, because the net never saw s outside [0, 1]) and ``"network"`` feeds s outside [0, 1]
 to the net as the paper's Fig. 5 does.
 
+A piece that leaves a keyframe into its pair ends corrected toward the pair's matches
+(``core.landing``): the flow's residual at the matches is blended in along the pair, so
+matched points reach their targets at the next keyframe.
+
 Points are carried only through pairs trained with matches: where a pair had none, V follows
 φ's level sets but nothing ties it to where surface points go (measured: carried points 34 cm
 off their targets on the 5k-vertex body, against 6 cm with 10% of the true matches), so
@@ -22,6 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from . import landing
 from .model import ShapeModel, Timeline
 
 CHUNK = 65536
@@ -71,11 +76,13 @@ def integration_steps(timeline: Timeline, t_from: float, t_to: float,
 @torch.inference_mode()
 def advect_normalised(model: ShapeModel, x: Tensor, t_from: float, t_to: float,
                       steps_per_pair: int = 6, method: str = "midpoint",
-                      extrapolation: str = "hold", max_point_steps: int | None = None) -> Tensor:
+                      extrapolation: str = "hold", max_point_steps: int | None = None,
+                      land: bool = True) -> Tensor:
     """Advect (N, 3) normalised points from caller time t_from to t_to.
 
     ``max_point_steps`` bounds points × integration steps: over it, ``TooMuchWork`` is raised
-    before any work is done.
+    before any work is done. With ``land`` a piece leaving a keyframe is corrected toward
+    the pair's matches (``core.landing``; nothing happens for a model without landing).
     """
     if method not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}")
@@ -99,10 +106,12 @@ def advect_normalised(model: ShapeModel, x: Tensor, t_from: float, t_to: float,
                     s = min(max(s, 0.0), 1.0)
                 return net.v(pts, torch.tensor(s), code)
 
-            s = s0
+            start, s = xc, s0
             for _ in range(n):
                 xc = _step(vel, xc, s, h, method)
                 s += h
+            if land:
+                xc = landing.apply(model.landing, pair, start, xc, s0, s1)
             x[lo:lo + CHUNK] = xc
     return x
 

@@ -18,6 +18,7 @@ import torch
 
 from .config import TrainConfig
 from .keyframes import Keyframe, Normalisation
+from .landing import PairLanding
 from .model import FourDeformNet, ShapeModel, Timeline
 from .runtime import configure_torch
 
@@ -38,6 +39,7 @@ def dumps(model: ShapeModel) -> bytes:
         "centre": torch.from_numpy(np.asarray(model.normalisation.centre, np.float64).copy()),
         "scale": float(model.normalisation.scale),
         "unmatched_pairs": sorted(model.unmatched_pairs),
+        "landing": {str(p): pl.to_payload() for p, pl in model.landing.items()},
         "keyframes": [
             {"vertices": torch.from_numpy(np.ascontiguousarray(kf.vertices, np.float32)),
              "faces": None if kf.faces is None else torch.from_numpy(
@@ -78,8 +80,13 @@ def loads(blob: bytes) -> ShapeModel:
         norm = Normalisation(payload["centre"].numpy(), float(payload["scale"]))
         # Absent from models stored before it was recorded; those are served as before.
         unmatched = [int(p) for p in payload.get("unmatched_pairs", [])]
+        # Models stored before landing existed are served by the flow alone.
+        landing = {int(p): PairLanding.from_payload(v)
+                   for p, v in payload.get("landing", {}).items()}
     except ArtifactError:
         raise
     except Exception as exc:  # any structural mismatch means an incompatible artifact
         raise ArtifactError(f"model is incompatible with this build: {exc}") from exc
-    return ShapeModel(net, timeline, norm, keyframes, cfg, unmatched_pairs=unmatched)
+    model = ShapeModel(net, timeline, norm, keyframes, cfg, unmatched_pairs=unmatched)
+    model.landing = landing
+    return model

@@ -111,6 +111,8 @@ class ShapeModel:
         self.config = config
         # Pairs trained without matches: V there follows φ only, so carried points drift.
         self.unmatched_pairs = frozenset(int(p) for p in unmatched_pairs)
+        # Per matched pair, the residual fields that make carried points land (``landing``).
+        self.landing: dict = {}
 
     def code(self, pair: int, n: int) -> Tensor:
         with torch.no_grad():

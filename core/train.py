@@ -21,9 +21,12 @@ from typing import Callable
 import numpy as np
 import torch
 
+from . import landing
+from .advect import advect_normalised
 from .config import TrainConfig
 from .correspondence import PairMatches, match_summary, resolve_correspondences
 from .keyframes import Keyframe, Normalisation, Sequence
+from .landing import PairLanding
 from .model import FourDeformNet, ShapeModel, Timeline
 from .objective import draw_batch, step_losses, total_loss
 from .runtime import configure_torch
@@ -203,8 +206,11 @@ class Trainer:
     def model(self) -> ShapeModel:
         d = self.data
         unmatched = [m.pair for m in d.matches if m.count == 0]
-        return ShapeModel(self.net, d.timeline, d.normalisation, d.keyframes, self.cfg,
-                          unmatched_pairs=unmatched)
+        model = ShapeModel(self.net, d.timeline, d.normalisation, d.keyframes, self.cfg,
+                           unmatched_pairs=unmatched)
+        estimated = {m.pair for m in d.matches if m.origin == "estimated"}
+        model.landing = fit_landing(model, d.pairs, estimated)
+        return model
 
     def checkpoint(self) -> bytes:
         buf = io.BytesIO()
@@ -243,6 +249,28 @@ def train(sequence: Sequence, cfg: TrainConfig | None = None,
     if resume_from is not None:
         trainer.restore(resume_from)
     return trainer.run(on_progress, on_checkpoint)
+
+
+def fit_landing(model: ShapeModel, pairs: list[PairData],
+                estimated: set[int] = frozenset()) -> dict[int, PairLanding]:
+    """Where the trained flow leaves each pair's matches: the residuals ``landing`` needs
+    (``estimated``: the pairs whose matches the service estimated, see ``fit_pair``)."""
+    out = {}
+    times = model.timeline.times
+    for pair in pairs:
+        rows = landing.subsample(len(pair.match_source), seed=pair.index)
+        if len(rows) == 0:
+            continue
+        src, tgt = pair.match_source[rows], pair.match_target[rows]
+        t0, t1 = float(times[pair.index]), float(times[pair.index + 1])
+        carried = advect_normalised(model, src, t0, t1, land=False)
+        returned = advect_normalised(model, tgt, t1, t0, land=False)
+        out[pair.index] = landing.fit_pair(src.numpy().astype(np.float64),
+                                           tgt.numpy().astype(np.float64),
+                                           carried.numpy().astype(np.float64),
+                                           returned.numpy().astype(np.float64),
+                                           estimated=pair.index in estimated)
+    return out
 
 
 def _finite_grads(net: torch.nn.Module) -> bool:

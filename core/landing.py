@@ -1,0 +1,125 @@
+"""Landing: carried points that reach the matches they were trained on.
+
+The matching loss is soft: after training, a pair's matched source points carried by V to
+the next keyframe miss their targets by a residual (2.5 cm RMSE on the 13k-vertex mocap pair
+at 120 s, README). Users who interpolate registrations want the keyframes back at the
+keyframe times, so the flow's end point is corrected: for pair p the residuals
+
+    r_i = target_i − Φ_p(source_i)        (forward, anchored at the source points)
+    r'_i = source_i − Φ_p⁻¹(target_i)     (backward, anchored at the target points)
+
+are measured once when training ends, spread to any point x as an inverse-distance mean of
+the anchors near it (exact at an anchor, fading to zero beyond a radius of the nearest one), and blended in along the pair:
+a point leaving keyframe k is moved by Φ(x, s) + s·R(x). This departs from the paper (its
+output is the flow alone); ``ShapeModel.landing = {}`` turns it off, and the quality benchmark
+reports both. Estimated anchors whose residual is far beyond the typical one (a wrong match
+the flow rightly ignored) are dropped rather than obeyed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+from torch import Tensor
+
+MAX_ANCHORS = 20_000
+NEIGHBOURS = 8
+OUTLIER_FACTOR = 4.0   # × the median residual: an estimated match beyond it is not obeyed
+
+
+@dataclass
+class PairLanding:
+    """Residual fields of one pair, in normalised coordinates."""
+
+    forward_at: np.ndarray    # (m, 3) anchors on keyframe k
+    forward: np.ndarray       # (m, 3) what Φ(anchor) lacks to reach its match on k+1
+    backward_at: np.ndarray   # (m, 3) anchors on keyframe k+1
+    backward: np.ndarray      # (m, 3) what Φ⁻¹(anchor) lacks to reach its match on k
+    radius: float             # Gaussian width of the spread
+
+    def field(self, x: np.ndarray, forward: bool) -> np.ndarray:
+        """The residual at points x (zero far from every anchor)."""
+        at, res = (self.forward_at, self.forward) if forward else \
+            (self.backward_at, self.backward)
+        if len(at) == 0:
+            return np.zeros_like(x)
+        k = min(NEIGHBOURS, len(at))
+        dist, idx = cKDTree(at).query(x, k)
+        dist, idx = dist.reshape(len(x), k), idx.reshape(len(x), k)
+        # Inverse-distance weights: exact at an anchor (a matched point lands on its target),
+        # the nearest anchors' mean between them. Measured on the 13k-vertex mocap pair with
+        # 10% of the true matches (carried-source RMSE at the next keyframe, flow alone 3.9
+        # cm): inverse distance² over 8 anchors 1.6 cm; Gaussian means of 16 over 1.5–5
+        # spacings 1.7–1.9 cm, with the matched points left 0.5–1.5 cm off.
+        w = 1.0 / (dist ** 2 + 1e-12)
+        mean = np.einsum("nk,nkc->nc", w, res[idx]) / w.sum(1, keepdims=True)
+        # Full strength within a radius of an anchor, fading out beyond it.
+        gap = np.maximum(dist[:, 0] - self.radius, 0.0)
+        return mean * np.exp(-0.5 * (gap / self.radius) ** 2)[:, None]
+
+    def to_payload(self) -> dict:
+        t = lambda a: torch.from_numpy(np.ascontiguousarray(a, np.float32))  # noqa: E731
+        return {"forward_at": t(self.forward_at), "forward": t(self.forward),
+                "backward_at": t(self.backward_at), "backward": t(self.backward),
+                "radius": float(self.radius)}
+
+    @staticmethod
+    def from_payload(p: dict) -> "PairLanding":
+        a = lambda k: p[k].numpy().astype(np.float64)  # noqa: E731
+        return PairLanding(a("forward_at"), a("forward"), a("backward_at"), a("backward"),
+                           float(p["radius"]))
+
+
+def fit_pair(source: np.ndarray, target: np.ndarray, carried: np.ndarray,
+             returned: np.ndarray, estimated: bool = False) -> PairLanding:
+    """Residuals of one pair from its matches (source[i] ↔ target[i], normalised) and where
+    the flow takes them (``carried`` = Φ(source), ``returned`` = Φ⁻¹(target)).
+
+    Given matches are the caller's truth and all obeyed (the flow's largest misses are real
+    ones: hands, feet). Estimated ones can be wrong, and one whose residual is far beyond
+    the typical one is more likely a wrong match the flow rightly ignored than a miss.
+    """
+    fwd, bwd = target - carried, source - returned
+    keep = _typical(fwd) & _typical(bwd) if estimated else np.ones(len(source), bool)
+    spacing = _spacing(source[keep])
+    return PairLanding(source[keep], fwd[keep], target[keep], bwd[keep], 3.0 * spacing)
+
+
+def subsample(n: int, seed: int = 0) -> np.ndarray:
+    """Rows of the matches used as anchors (all of them up to ``MAX_ANCHORS``)."""
+    if n <= MAX_ANCHORS:
+        return np.arange(n)
+    return np.sort(np.random.default_rng(seed).choice(n, MAX_ANCHORS, replace=False))
+
+
+def apply(landing: dict[int, PairLanding], pair: int, start: Tensor, end: Tensor,
+          s0: float, s1: float) -> Tensor:
+    """``end`` (the flow's image of ``start`` over s0 → s1) corrected toward the matches.
+
+    Only a piece that leaves a keyframe into its pair is corrected, by the share of the pair
+    it covers (held at 1 beyond the far keyframe); other pieces are the flow alone.
+    """
+    pl = landing.get(pair)
+    if pl is None or s0 not in (0.0, 1.0) or s1 == s0:
+        return end
+    forward = s1 > s0
+    if forward != (s0 == 0.0):        # leaving the pair: extrapolation past its keyframe
+        return end
+    w = min(abs(s1 - s0), 1.0)
+    shift = pl.field(start.numpy().astype(np.float64), forward)
+    return end + w * torch.from_numpy(shift.astype(np.float32))
+
+
+def _typical(residual: np.ndarray) -> np.ndarray:
+    size = np.linalg.norm(residual, axis=1)
+    return size <= OUTLIER_FACTOR * (np.median(size) + 1e-9)
+
+
+def _spacing(points: np.ndarray) -> float:
+    if len(points) < 2:
+        return 1.0
+    d, _ = cKDTree(points).query(points, 2)
+    return float(np.median(d[:, 1]) + 1e-6)
