@@ -13,7 +13,7 @@ from .cache import LRU
 from .deps import require_api_key
 from .jobs import job_store
 from .quota import UploadQuota
-from .routes import frames, health, sequences
+from .routes import animation, frames, health, sequences
 from .settings import Settings, get_settings
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -71,4 +71,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(sequences.router, dependencies=secured)
     app.include_router(frames.router, dependencies=secured)
+    app.include_router(animation.router, dependencies=secured)
     return app

@@ -27,6 +27,12 @@ class Settings(BaseSettings):
     max_point_steps: int = Field(
         20_000_000, description="points × integration steps one frame or deform request may "
                                 "cost (about 10 s on two cores); over it, 422")
+    max_animation_frames: int = Field(
+        240, description="frames one animation may hold (carried kinds; the same point-step "
+                         "bound applies to all of them together)")
+    max_animation_meshes: int = Field(
+        48, description="frames one implicit-mesh animation may hold (each is a marching "
+                        "cubes, about 0.3–1 s)")
     extrapolation_window: float = Field(
         0.5, description="frames may be asked up to this share of the keyframe span beyond "
                          "either end")

@@ -5,6 +5,7 @@
                      [--corr-fraction F] [--budget-s S] [--preset draft|default|high]
     fourdeform frame MODEL --t T [--kind mesh|points|advected] [--resolution R]
                      [--points FILE [--keyframe K]] -o OUT_FILE
+    fourdeform animate MODEL [--t0 T0] [--t1 T1] [--fps F] [--kind K] -o OUT.glb
 
 ``serve`` is added by the service layer (``app.cli``), so core never imports upward.
 """
@@ -148,7 +149,36 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--output", required=True, help="output file (.ply .obj .glb .npy .json)")
     f.set_defaults(func=cmd_frame)
 
+    a = sub.add_parser("animate", help="write the motion from t0 to t1 as one animated glTF")
+    a.add_argument("model")
+    a.add_argument("--t0", type=float, help="first frame time (default: the first keyframe)")
+    a.add_argument("--t1", type=float, help="last frame time (default: the last keyframe)")
+    a.add_argument("--fps", type=float, default=30.0)
+    a.add_argument("--kind", choices=["mesh", "points", "advected"],
+                   help="as for frame; carried kinds become morph targets")
+    a.add_argument("--source-keyframe", type=int, help="the keyframe carried (default: "
+                                                       "nearest to t0)")
+    a.add_argument("--resolution", type=int, default=96, help="implicit meshes only")
+    a.add_argument("--max-frames", type=int, default=1000)
+    a.add_argument("-o", "--output", required=True, help="output .glb")
+    a.set_defaults(func=cmd_animate)
+
     return ap
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    from . import artifact
+    from .animation import animate, frame_times
+
+    model = artifact.loads(Path(args.model).read_bytes())
+    t0 = model.timeline.start if args.t0 is None else args.t0
+    t1 = model.timeline.end if args.t1 is None else args.t1
+    times = frame_times(t0, t1, args.fps, args.max_frames)
+    anim = animate(model, times, args.kind, args.source_keyframe, args.resolution)
+    Path(args.output).write_bytes(anim.glb)
+    print(f"{len(times)} frames ({anim.kind}) from t={t0:g} to t={t1:g} -> {args.output}",
+          file=sys.stderr)
+    return 0
 
 
 def main(argv: list[str] | None = None,

@@ -32,7 +32,16 @@ def test_train_then_frames_of_every_kind(tmp_path):
     assert model.stat().st_size > 1000
     _run("frame", str(model), "--t", "5", "--kind", "points", "-o", str(tmp_path / "p.ply"))
     _run("frame", str(model), "--t", "5", "--kind", "advected", "-o", str(tmp_path / "a.obj"))
-    _run("frame", str(model), "--t", "5", "--resolution", "32", "-o", str(tmp_path / "m.glb"))
+    plain = _run("frame", str(model), "--t", "5", "--resolution", "32", "-o",
+                 str(tmp_path / "m.glb"))
+    assert "kind: advected" in plain.stderr          # mesh keyframes trained with matches
+    anim = _run("animate", str(model), "--fps", "0.5", "-o", str(tmp_path / "walk.glb"))
+    assert "6 frames (advected) from t=0 to t=10" in anim.stderr
+    scene = trimesh.load(tmp_path / "walk.glb")      # base pose: keyframe 0
+    assert np.allclose(next(iter(scene.geometry.values())).vertices, m.vertices, atol=1e-5)
+    too_many = _run("animate", str(model), "--fps", "200", "--max-frames", "100", "-o",
+                    str(tmp_path / "x.glb"), check=False)
+    assert too_many.returncode == 2 and "exceed the limit of 100" in too_many.stderr
     pts = read_keyframe_file(tmp_path / "p.ply")
     assert len(pts.vertices) == len(m.vertices) and pts.faces is None
     assert len(read_keyframe_file(tmp_path / "a.obj").faces) == len(m.faces)

@@ -3,6 +3,7 @@ download): upload a sequence through the form, watch progress move, see a frame 
 
 from __future__ import annotations
 
+import base64
 import os
 
 import numpy as np
@@ -53,6 +54,19 @@ def test_upload_watch_and_view(tmp_path):
             with page.expect_download(timeout=30_000) as download:
                 page.click("#job-model")
             model_bytes = open(download.value.path(), "rb").read()
+            with page.expect_download(timeout=60_000) as download:
+                page.click("#job-animation")
+            animation = open(download.value.path(), "rb").read()
+            # three.js itself plays it: its loader finds one clip that spans the keyframes.
+            played = page.evaluate("""async (b64) => {
+                const { GLTFLoader } = await import("three/addons/loaders/GLTFLoader.js");
+                const bytes = Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
+                const gltf = await new GLTFLoader().parseAsync(bytes.buffer, "");
+                const clip = gltf.animations[0];
+                let morphs = 0;
+                gltf.scene.traverse((o) => { if (o.isMesh) morphs = o.morphTargetInfluences?.length ?? 0; });
+                return { clips: gltf.animations.length, duration: clip.duration, morphs };
+            }""", base64.b64encode(animation).decode())
             page.wait_for_timeout(500)
             png = page.locator("#viewer canvas").screenshot(path=str(tmp_path / "viewer.png"))
             shot_dir = os.environ.get("FOURDEFORM_SCREENSHOT_DIR")
@@ -63,6 +77,9 @@ def test_upload_watch_and_view(tmp_path):
             browser.close()
         assert not errors, errors
         assert model_bytes.startswith(b"4DEFORM")
+        assert animation.startswith(b"glTF")
+        assert played["clips"] == 1 and abs(played["duration"] - 1.0) < 1e-6, played
+        assert played["morphs"] == 30, played            # 31 frames at 30 fps over [0, 1]
         import io
         from PIL import Image
         img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)

@@ -49,8 +49,9 @@ def _answered(har: str, path_part: str, status: int) -> int:
 
 
 def test_generated_requests_get_documented_answers_and_no_server_error(tmp_path):
-    # Meshes at most 64³, so that generated resolutions keep the run short.
-    svc = Service(tmp_path / "data", max_resolution=64)
+    # Meshes at most 64³ and short animations, so that generated requests keep the run short.
+    svc = Service(tmp_path / "data", max_resolution=64, max_animation_meshes=4,
+                  max_animation_frames=24)
     svc.start()
     try:
         with svc.client() as c:

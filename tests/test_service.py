@@ -126,6 +126,41 @@ def test_frames_inside_and_beyond_the_keyframes(service, trained):
         assert plain.headers["x-kind"] == "advected" and plain.json() == adv
 
 
+def test_an_animation_replays_the_frames_in_one_gltf(service, trained):
+    pygltflib = pytest.importorskip("pygltflib", reason="pygltflib is a dev extra")
+    sid, _ = trained
+    with service.client() as c:
+        r = c.get(f"/sequences/{sid}/animation", params={"fps": 4})
+        assert r.status_code == 200, r.text
+        assert r.headers["content-type"] == "model/gltf-binary"
+        assert r.headers["x-kind"] == "advected" and r.headers["x-frames"] == "5"
+        assert "attachment" in r.headers["content-disposition"]
+        gltf = pygltflib.GLTF2.load_from_bytes(r.content)
+        (prim,) = gltf.meshes[0].primitives
+        blob = gltf.binary_blob()
+
+        def read(i):
+            acc = gltf.accessors[i]
+            off = gltf.bufferViews[acc.bufferView].byteOffset
+            return np.frombuffer(blob, np.float32, acc.count * 3, off).reshape(-1, 3)
+        at_half = read(prim.attributes.POSITION) + read(prim.targets[1]["POSITION"])
+        frame = c.get(f"/sequences/{sid}/frame", params={
+            "t": 0.5, "kind": "advected", "source_keyframe": 0, "format": "json"}).json()
+        np.testing.assert_allclose(at_half, frame["vertices"], atol=1e-4)
+        meshes = c.get(f"/sequences/{sid}/animation", params={
+            "fps": 2, "kind": "mesh", "resolution": 24})
+        assert meshes.status_code == 200 and meshes.headers["x-frames"] == "3"
+        assert len(pygltflib.GLTF2.load_from_bytes(meshes.content).nodes) == 3
+        for params, text in (({"fps": 240}, "exceed the limit of 240"),
+                             ({"t0": 0.8, "t1": 0.2}, "t0 < t1"),
+                             ({"t1": 99}, "outside the allowed window"),
+                             ({"kind": "mesh", "fps": 60}, "exceed the limit of 48")):
+            bad = c.get(f"/sequences/{sid}/animation", params=params)
+            assert bad.status_code == 422, (params, bad.text)
+            assert bad.headers["content-type"] == "application/problem+json"
+            assert text in bad.json()["detail"], bad.json()
+
+
 def test_the_up_axis_is_the_keyframes_height_unless_the_manifest_says(service):
     tall = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
     tall.vertices[:, 2] *= 3.0                        # a Z-up capture: longest along z

@@ -29,7 +29,7 @@ FRAME_RESPONSES = {
 }
 
 
-def _ready_model(request: Request, store, sequence_id: str):
+def ready_model(request: Request, store, sequence_id: str):
     row = row_or_404(store, sequence_id)
     if row.status != "ready":
         raise ProblemError(409, f"sequence {sequence_id} is {row.status}; frames are available "
@@ -51,7 +51,7 @@ def _ready_model(request: Request, store, sequence_id: str):
     return row, key, model
 
 
-def _check_t(row: SequenceRow, t: float, window: float) -> bool:
+def check_t(row: SequenceRow, t: float, window: float) -> bool:
     if not np.isfinite(t):
         raise ProblemError(422, "t must be a finite number")
     start, end = row.times[0], row.times[-1]
@@ -80,8 +80,8 @@ async def get_frame(
     if resolution > settings.max_resolution:
         raise ProblemError(422, f"resolution {resolution} exceeds the limit of "
                                 f"{settings.max_resolution}")
-    row, model_key, model = await run_in_threadpool(_ready_model, request, store, sequence_id)
-    extrapolated = _check_t(row, t, settings.extrapolation_window)
+    row, model_key, model = await run_in_threadpool(ready_model, request, store, sequence_id)
+    extrapolated = check_t(row, t, settings.extrapolation_window)
     kind = default_kind(model) if kind is None else kind
     if source_keyframe is not None and source_keyframe >= len(row.times):
         raise ProblemError(422, f"source_keyframe must be in 0..{len(row.times) - 1}")
@@ -118,7 +118,7 @@ async def deform_upload(
     """Carry an untrained scan or mesh from keyframe k to time(s) t; faces are kept.
     Several times come back as one ``npy`` array of shape (T·N, 3) (T blocks of N rows) or
     one ``json`` document."""
-    row, _, model = await run_in_threadpool(_ready_model, request, store, sequence_id)
+    row, _, model = await run_in_threadpool(ready_model, request, store, sequence_id)
     try:
         times = json.loads(t)
     except json.JSONDecodeError:
@@ -132,7 +132,7 @@ async def deform_upload(
     except OverflowError:  # an integer too large for a float
         raise ProblemError(422, "t must be a finite number") from None
     for x in times:
-        _check_t(row, x, settings.extrapolation_window)
+        check_t(row, x, settings.extrapolation_window)
     if keyframe >= len(row.times):
         raise ProblemError(422, f"keyframe must be in 0..{len(row.times) - 1}")
     if len(times) > 1 and format not in ("npy", "json"):

@@ -166,18 +166,30 @@ async function openJob(id) {
   $("#job-cancel").onclick = () => post(`/sequences/${id}/cancel`).catch((e) => alert(e.message));
   $("#job-delete").onclick = () => del(id).then(() => { location.hash = "#/"; }).catch((e) => alert(e.message));
   $("#job-model").onclick = () => downloadModel(id).catch((e) => alert(e.message));
+  $("#job-animation").onclick = () => downloadAnimation(id).catch((e) => alert(e.message));
   pollJob();
 }
 
 // A plain link would send no X-API-Key: fetch with the key, then save what came back.
-async function downloadModel(id) {
-  const res = await fetch(`/sequences/${id}/model`, { headers: headers() });
+async function download(url, name) {
+  const res = await fetch(url, { headers: headers() });
   if (!res.ok) throw new Error(await problemText(res));
   const link = document.createElement("a");
   link.href = URL.createObjectURL(await res.blob());
-  link.download = `${id}.fdm`;
+  link.download = name;
   link.click();
   setTimeout(() => URL.revokeObjectURL(link.href), 10_000);
+}
+
+function downloadModel(id) { return download(`/sequences/${id}/model`, `${id}.fdm`); }
+
+// The keyframe span in the viewer's kind, at 30 fps or fewer frames than the service allows
+// (implicit meshes are one marching cubes each: at most 40 of them).
+function downloadAnimation(id) {
+  const s = job.seq, kind = $("#kind").value;
+  const span = s.times.at(-1) - s.times[0];
+  const fps = Math.min(30, (kind === "mesh" ? 39 : 200) / span);
+  return download(`/sequences/${id}/animation?fps=${fps}&kind=${kind}`, `${id}-animation.glb`);
 }
 
 async function pollJob() {
@@ -208,6 +220,7 @@ function renderJob(s) {
   $("#job-error").textContent = plainError(s.status, s.error);
   $("#job-cancel").hidden = !["queued", "training"].includes(s.status);
   $("#job-model").hidden = s.status !== "ready";
+  $("#job-animation").hidden = s.status !== "ready";
   $("#job-matches").textContent = s.matches ? "matches: " + s.matches.map((m) =>
     `${m.pair}→${m.pair + 1} ${m.origin}${m.count ? ` ${m.count.toLocaleString("en")}` : ""}` +
     (m.mean_confidence != null ? ` (confidence ${m.mean_confidence.toFixed(2)})` : "") +
