@@ -12,6 +12,7 @@ COPY core ./core
 COPY app ./app
 COPY worker ./worker
 COPY migrations ./migrations
+COPY client ./client
 RUN pip install --extra-index-url https://download.pytorch.org/whl/cpu "torch==2.13.0" \
     && pip install .
 

@@ -1,4 +1,5 @@
-"""The ``fourdeform`` command: the core engine's train/frame plus ``serve``."""
+"""The ``fourdeform`` command: the core engine's train/frame/animate (offline, or through a
+service with ``--server``) plus ``serve``."""
 
 from __future__ import annotations
 
@@ -14,8 +15,16 @@ def _serve(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from . import remote
+
     parser = core_cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
+    # train, frame and animate also run against a service (MODEL is then a sequence id).
+    for name, twin in (("train", remote.train), ("frame", remote.frame),
+                       ("animate", remote.animate)):
+        command = sub.choices[name]
+        remote.add_server_options(command, name)
+        command.set_defaults(func=remote.either(command.get_default("func"), twin))
     s = sub.add_parser("serve", help="run the API and a worker on this machine (embedded)")
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int, default=8000)

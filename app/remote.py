@@ -1,0 +1,91 @@
+"""The command line's ``--server URL`` mode: train, frame and animate through a running
+service (``client.Client``) instead of on this machine. Same options, same files."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Callable
+
+import httpx
+import numpy as np
+
+from client import Client, ProblemError
+from core.cli import read_correspondence_file
+from core.io import read_keyframe_file, write_frame
+
+
+def add_server_options(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--server", metavar="URL",
+                        help=f"{what} through the service at URL instead of on this machine")
+    parser.add_argument("--api-key", default=os.environ.get("FOURDEFORM_API_KEY"),
+                        help="the service's API key (default: $FOURDEFORM_API_KEY)")
+
+
+def either(local: Callable[[argparse.Namespace], int],
+           remote: Callable[[Client, argparse.Namespace], int]) -> Callable:
+    """The local command, or its remote twin when ``--server`` is given."""
+    def run(args: argparse.Namespace) -> int:
+        if not args.server:
+            return local(args)
+        try:
+            with Client(args.server, args.api_key) as api:
+                return remote(api, args)
+        except ProblemError as exc:
+            print(f"error: {exc.detail} ({exc.status} {exc.title})", file=sys.stderr)
+            return 2
+        except httpx.HTTPError as exc:
+            print(f"error: cannot reach {args.server}: {exc}", file=sys.stderr)
+            return 2
+    return run
+
+
+def train(api: Client, args: argparse.Namespace) -> int:
+    n_pairs = len(args.keyframes) - 1
+    corr = None
+    if args.corr:
+        if len(args.corr) != n_pairs:
+            raise ValueError(f"--corr must be given once per consecutive pair ({n_pairs})")
+        pairs = [read_correspondence_file(Path(p)) for p in args.corr]
+        corr = [np.stack([c.source, c.target], axis=1) for c in pairs]
+    elif args.same_order:
+        corr = "same_order"
+    elif args.no_corr:
+        corr = "none"
+    options = {"preset": args.preset, "seed": args.seed,
+               "unreliable_matches": args.unreliable_matches}
+    options |= {k: v for k, v in (("budget_s", args.budget_s), ("steps", args.steps))
+                if v is not None}
+    seq = api.upload(args.keyframes, args.times, corr, args.corr_fraction, options)
+    print(f"sequence {seq['id']} queued on {args.server}", file=sys.stderr)
+    body = api.wait(seq["id"])
+    for m in body["matches"] or []:
+        why = "" if m["reason"] is None else f" ({m['reason']})"
+        print(f"  pair {m['pair']}→{m['pair'] + 1}: {m['count']} {m['origin']} matches{why}",
+              file=sys.stderr)
+    Path(args.output).write_bytes(api.model(seq["id"]))
+    print(f"trained in {body['train_seconds']:.1f}s -> {args.output}", file=sys.stderr)
+    print(seq["id"])
+    return 0
+
+
+def frame(api: Client, args: argparse.Namespace) -> int:
+    fmt = Path(args.output).suffix.lower().lstrip(".")
+    if args.points:
+        mine = read_keyframe_file(args.points)
+        moved = api.deform(args.model, mine.vertices, args.t, keyframe=args.keyframe)
+        Path(args.output).write_bytes(write_frame(moved, mine.faces, fmt))
+        return 0
+    data = api.frame_bytes(args.model, args.t, fmt, kind=args.kind, resolution=args.resolution,
+                           largest_only=args.largest_only or None)
+    Path(args.output).write_bytes(data)
+    return 0
+
+
+def animate(api: Client, args: argparse.Namespace) -> int:
+    data = api.animation(args.model, args.t0, args.t1, args.fps, args.kind)
+    Path(args.output).write_bytes(data)
+    print(f"animation -> {args.output}", file=sys.stderr)
+    return 0

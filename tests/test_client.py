@@ -1,0 +1,104 @@
+"""The Python client and the CLI's --server mode, against the live embedded service."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from client import Client, ProblemError
+from service_harness import Service, unmatchable_clouds
+
+DRAFT = {"preset": "draft", "budget_s": 4}
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    svc = Service(tmp_path_factory.mktemp("client"), api_key="s3cret")
+    svc.start()
+    yield svc
+    svc.stop()
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+
+
+def test_upload_arrays_wait_with_progress_and_fetch_every_result(service, sphere, capsys):
+    with Client(service.url, api_key="s3cret") as api:
+        keys = [(sphere.vertices, sphere.faces), (sphere.vertices + [0.3, 0, 0], sphere.faces)]
+        seq = api.upload(keys, times=[0, 1], correspondences="same_order", options=DRAFT)
+        assert seq["status"] == "queued" and seq["keyframes"][0]["faces"] == 320
+        done = api.wait(seq["id"], timeout=120, poll_s=0.3, progress=True)
+        assert done["status"] == "ready"
+        bar = capsys.readouterr().err
+        assert "100.0% ready" in bar and "[" in bar
+        sid = seq["id"]
+        points = api.frame(sid, 0.5, kind="points")
+        assert points.shape == (162, 3)
+        assert points.mean(0)[0] == pytest.approx(0.15, abs=0.06)
+        mesh = api.frame(sid, 0.5, kind="mesh", resolution=32, as_mesh=True)
+        assert isinstance(mesh, trimesh.Trimesh) and len(mesh.faces) > 50
+        moved = api.deform(sid, sphere.vertices[:20], t=[0.0, 1.0])
+        assert moved.shape == (2, 20, 3)
+        np.testing.assert_allclose(moved[1] - moved[0], np.tile([0.3, 0, 0], (20, 1)), atol=0.06)
+        assert api.animation(sid, fps=4).startswith(b"glTF")
+        assert api.model(sid).startswith(b"4DEFORM")
+        assert any(s["id"] == sid for s in api.list(status="ready")["items"])
+        api.delete(sid)
+        with pytest.raises(ProblemError) as gone:
+            api.get(sid)
+        assert gone.value.status == 404 and sid in gone.value.detail
+
+
+def test_problems_raise_with_the_service_s_detail_and_cancel_works(service, sphere):
+    with Client(service.url, api_key="s3cret") as api:
+        with pytest.raises(ProblemError) as bad:
+            api.upload([sphere.vertices])                    # one keyframe is no sequence
+        assert bad.value.status == 422 and "at least 2 keyframes, got 1" in bad.value.detail
+        with pytest.raises(ValueError, match="expected a path, a mesh or an"):
+            api.upload([np.zeros(3), np.zeros(3)])
+        seq = api.upload([sphere.vertices, sphere.vertices + 0.1], correspondences="same_order",
+                         options={"preset": "default", "budget_s": 600})
+        api.cancel(seq["id"])
+        with pytest.raises(ProblemError, match="cancelled"):
+            api.wait(seq["id"], timeout=120, poll_s=0.3, progress=False)
+    with Client(service.url, api_key="wrong") as api, pytest.raises(ProblemError) as denied:
+        api.list()
+    assert denied.value.status == 401
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_the_command_line_trains_and_queries_through_the_service(service, sphere, tmp_path):
+    sphere.export(tmp_path / "k0.ply")
+    trimesh.Trimesh(sphere.vertices + [0.3, 0, 0], sphere.faces).export(tmp_path / "k1.ply")
+    server = ["--server", service.url, "--api-key", "s3cret"]
+    trained = _cli("train", str(tmp_path / "k0.ply"), str(tmp_path / "k1.ply"), "--same-order",
+                   "--preset", "draft", "--budget-s", "4", "-o", str(tmp_path / "m.fdm"), *server)
+    assert trained.returncode == 0, trained.stderr
+    sid = trained.stdout.strip()
+    assert "pair 0→1: 162 given matches" in trained.stderr
+    assert (tmp_path / "m.fdm").read_bytes().startswith(b"4DEFORM")
+    got = _cli("frame", sid, "--t", "0.5", "--kind", "points", "-o", str(tmp_path / "p.npy"),
+               *server)
+    assert got.returncode == 0, got.stderr
+    assert np.load(tmp_path / "p.npy").shape == (162, 3)
+    anim = _cli("animate", sid, "--fps", "4", "-o", str(tmp_path / "a.glb"), *server)
+    assert anim.returncode == 0 and (tmp_path / "a.glb").read_bytes().startswith(b"glTF")
+    # Every correspondence choice of the API is there: "none" for bare clouds, too.
+    for i, pts in enumerate(unmatchable_clouds()):
+        np.save(tmp_path / f"c{i}.npy", pts)
+    none = _cli("train", str(tmp_path / "c0.npy"), str(tmp_path / "c1.npy"), "--no-corr",
+                "--preset", "draft", "--budget-s", "2", "-o", str(tmp_path / "n.fdm"), *server)
+    assert none.returncode == 0 and "pair 0→1: 0 none matches" in none.stderr, none.stderr
+    missing = _cli("frame", "no-such-sequence", "--t", "0.5", "-o", str(tmp_path / "x.ply"),
+                   *server)
+    assert missing.returncode == 2 and "error: no sequence no-such-sequence (404" in missing.stderr
