@@ -60,29 +60,32 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
     share = 1.0 / len(pairs)
     n_match, n_surf, n_near, n_key_box = (max(16, int(round(n * share))) for n in (
         cfg.batch_matches, cfg.batch_surface, cfg.batch_near, cfg.batch_box_keyframe))
-    match, mt, mw, ss, sn, sno, ts, tn, tno, kb, kbs, kbd = ([] for _ in range(12))
+    # One list per Batch field, filled pair by pair and concatenated at the end.
+    parts: dict[str, list] = {name: [] for name in (
+        "match", "match_target", "match_weight", "src_surface", "src_normals", "src_near",
+        "tgt_surface", "tgt_normals", "tgt_near", "key_box", "key_box_s", "key_box_dist")}
     for p in pairs:
         for pool, side in ((p.source, 0.0), (p.target, 1.0)):
             x = box_samples(lo, hi, n_key_box, gen)
-            kb.append(tag(x, p))
-            kbs.append(torch.full((len(x),), side))
-            kbd.append(pool.distance(x))
+            parts["key_box"].append(tag(x, p))
+            parts["key_box_s"].append(torch.full((len(x),), side))
+            parts["key_box_dist"].append(pool.distance(x))
         i = draw(len(p.match_source), n_match, gen)
-        match.append(tag(p.match_source[i], p))
-        mt.append(p.match_target[i])
-        mw.append(p.match_weight[i])
-        for pool, surf, near, nrm in ((p.source, ss, sn, sno), (p.target, ts, tn, tno)):
+        parts["match"].append(tag(p.match_source[i], p))
+        parts["match_target"].append(p.match_target[i])
+        parts["match_weight"].append(p.match_weight[i])
+        for pool, side in ((p.source, "src"), (p.target, "tgt")):
             j = draw(len(pool), n_surf, gen)
-            surf.append(tag(pool.points[j], p))
-            nrm.append(None if pool.normals is None else pool.normals[j])
+            parts[f"{side}_surface"].append(tag(pool.points[j], p))
+            parts[f"{side}_normals"].append(None if pool.normals is None else pool.normals[j])
             k = draw(len(pool), n_near, gen)
-            near.append(tag(near_samples(pool, k, gen), p))
+            parts[f"{side}_near"].append(tag(near_samples(pool, k, gen), p))
     box_pairs = torch.tensor([p.index for p in pairs])[draw(len(pairs), cfg.batch_box, gen)]
     box = Rows(box_samples(lo, hi, cfg.batch_box, gen), box_pairs)
-    return Batch(Rows.cat(match), torch.cat(mt), torch.cat(mw), Rows.cat(ss), _cat_or_none(sno),
-                 Rows.cat(sn), Rows.cat(ts), _cat_or_none(tno), Rows.cat(tn), box,
-                 torch.rand(cfg.batch_box, generator=gen), Rows.cat(kb), torch.cat(kbs),
-                 torch.cat(kbd))
+    joined = {name: Rows.cat(v) if isinstance(v[0], Rows) else
+              _cat_or_none(v) if name.endswith("normals") else torch.cat(v)
+              for name, v in parts.items()}
+    return Batch(**joined, box=box, box_s=torch.rand(cfg.batch_box, generator=gen))
 
 
 def _cat_or_none(parts: list[Tensor | None]) -> Tensor | None:
@@ -179,53 +182,60 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
 
     # φ on everything at s = 0 (level 0 of the flow holds keyframe k's samples), on keyframe
     # k+1's samples at s = 1, on box samples at random s and, when coupled, on every later level.
-    blocks = [
-        (flowing, torch.zeros(len(flowing.x))),
-        (batch.tgt_surface, torch.ones(len(batch.tgt_surface.x))),
-        (batch.tgt_near, torch.ones(len(batch.tgt_near.x))),
-        (batch.box, batch.box_s),
-        (batch.key_box, batch.key_box_s),
-    ]
-    first_level = len(blocks)
-    if couple:
-        for x, s in zip(flow.levels[1:], flow.s[1:]):
-            blocks.append((Rows(x, flowing.pair), torch.full((len(x),), s)))
-    rows = Rows.cat([b for b, _ in blocks])
-    s_all = torch.cat([s for _, s in blocks]).unsqueeze(-1)
-    phi, grad, dphi_ds = net.phi_with_grad(rows.x, s_all, net.pair_code(rows.pair))
-    sizes = [len(b.x) for b, _ in blocks]
-    phis = torch.split(phi, sizes)
-    grads = torch.split(grad, sizes)
-    dts = torch.split(dphi_ds, sizes)
-    n_on = n_match + n_surf  # rows of a level that lie on the surface (the rest are near it)
-    src = slice(n_match, n_on)
+    blocks: dict[str, tuple[Rows, Tensor]] = {
+        "flowing": (flowing, torch.zeros(len(flowing.x))),
+        "tgt_surface": (batch.tgt_surface, torch.ones(len(batch.tgt_surface.x))),
+        "tgt_near": (batch.tgt_near, torch.ones(len(batch.tgt_near.x))),
+        "box": (batch.box, batch.box_s),
+        "key_box": (batch.key_box, batch.key_box_s),
+    }
+    later = [f"level_{j}" for j in range(1, len(flow.levels))] if couple else []
+    for name, x, s in zip(later, flow.levels[1:], flow.s[1:]):
+        blocks[name] = (Rows(x, flowing.pair), torch.full((len(x),), s))
+    phi, grad, dphi_ds = _phi_on_blocks(net, blocks)
+    # The rows of a flow level (and of "flowing", its level 0): matches, then surface
+    # samples, then near-surface samples.
+    on = slice(0, n_match + n_surf)
+    src = slice(n_match, n_match + n_surf)
+    near = slice(n_match + n_surf, None)
 
-    out["surface"] = L.surface_loss(torch.cat([phis[0][src], phis[1]]))
+    out["surface"] = L.surface_loss(torch.cat([phi["flowing"][src], phi["tgt_surface"]]))
     normal_terms = []
     if batch.src_normals is not None:
-        normal_terms.append(L.normal_loss(grads[0][src], batch.src_normals))
+        normal_terms.append(L.normal_loss(grad["flowing"][src], batch.src_normals))
     if batch.tgt_normals is not None:
-        normal_terms.append(L.normal_loss(grads[1], batch.tgt_normals))
+        normal_terms.append(L.normal_loss(grad["tgt_surface"], batch.tgt_normals))
     if normal_terms:
         out["normals"] = torch.stack(normal_terms).mean()
-    out["surface_area"] = L.surface_area_loss(phis[3], cfg.surface_area_sharpness)
-    out["distance"] = L.distance_loss(phis[4], batch.key_box_dist, cfg.distance_truncation)
-    eik_grads = [grads[0][n_on:], grads[2], grads[3], grads[4]]
+    out["surface_area"] = L.surface_area_loss(phi["box"], cfg.surface_area_sharpness)
+    out["distance"] = L.distance_loss(phi["key_box"], batch.key_box_dist,
+                                      cfg.distance_truncation)
+    eik_grads = [grad["flowing"][near], grad["tgt_near"], grad["box"], grad["key_box"]]
 
     if couple:
-        levels = [0] + list(range(first_level, len(blocks)))
-        out["surface_flow"] = L.surface_loss(torch.cat([phis[i][:n_on] for i in levels[1:]]))
+        levels = ["flowing"] + later
+        out["surface_flow"] = L.surface_loss(torch.cat([phi[k][on] for k in later]))
         out["level_set"] = L.level_set_residual(
-            torch.cat([phis[i] for i in levels]), torch.cat([grads[i] for i in levels]),
-            torch.cat([dts[i] for i in levels]), torch.cat(flow.v), torch.cat(flow.jac),
+            torch.cat([phi[k] for k in levels]), torch.cat([grad[k] for k in levels]),
+            torch.cat([dphi_ds[k] for k in levels]), torch.cat(flow.v), torch.cat(flow.jac),
             cfg.level_set_lambda)
-        eik_grads += [grads[i][n_on:] for i in levels[1:]]
+        eik_grads += [grad[k][near] for k in later]
         if train_velocity:
-            jac_on = torch.cat([j[:n_on] for j in flow.jac[:-1]])
-            normals_on = torch.cat([grads[i][:n_on] for i in levels[:-1]]).detach()
+            jac_on = torch.cat([j[on] for j in flow.jac[:-1]])
+            normals_on = torch.cat([grad[k][on] for k in levels[:-1]]).detach()
             out["stretching"] = L.stretching_loss(jac_on, normals_on, cfg.stretching_step)
     out["eikonal"] = L.eikonal_loss(torch.cat(eik_grads))
     return out
+
+
+def _phi_on_blocks(net: FourDeformNet, blocks: dict[str, tuple[Rows, Tensor]]
+                   ) -> tuple[dict[str, Tensor], dict[str, Tensor], dict[str, Tensor]]:
+    """φ, ∇φ and ∂sφ on every named block of rows, in one pass through φ."""
+    rows = Rows.cat([b for b, _ in blocks.values()])
+    s_all = torch.cat([s for _, s in blocks.values()]).unsqueeze(-1)
+    phi, grad, dphi_ds = net.phi_with_grad(rows.x, s_all, net.pair_code(rows.pair))
+    sizes = [len(b.x) for b, _ in blocks.values()]
+    return tuple(dict(zip(blocks, torch.split(t, sizes))) for t in (phi, grad, dphi_ds))
 
 
 COUPLED_TERMS = ("surface_flow", "level_set", "stretching")
