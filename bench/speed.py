@@ -6,7 +6,9 @@
 Every time comes with a ratio to a baseline measured in the same run, because shared
 machines are noisy: a training step against one plain forward+backward of φ on the same rows,
 ``points`` against one forward of V on the same points, ``mesh`` against a dense evaluation of
-φ on the same grid (the coarse-to-fine saving) plus marching cubes; a frame from a model just
+φ on the same grid (the coarse-to-fine saving) plus marching cubes; ``deform`` of a 4×
+subdivided keyframe (the big-scan use case) against ``points`` of the keyframe, with its peak
+extra memory; a frame from a model just
 read from its stored bytes (cold) against the same frame from a loaded model (warm).
 Without the data directory a synthetic 13k-vertex shape is used.
 
@@ -179,12 +181,63 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| {label}, cold: model read from its {len(blob) / 1e6:.1f} MB of bytes "
               f"| {t_cold:.4f} | {t_cold / t_warm:.2f} | the same frame, model loaded "
               f"({t_warm:.4f} s) |")
+    big_scan(model, kfs[0], args.repeats)
     print("\n(A frame the API has already rendered is served from its LRU cache without "
           "touching the model: `python -m bench.load` measures that over HTTP.)\n")
 
     budgets = [float(b) for b in args.curve.split(",") if b.strip()]
     if budgets:
         curve(args.data, budgets, args.reference_s, args.curve_resolution)
+
+
+class PeakMemory:
+    """Peak resident memory above the level at entry, sampled every few milliseconds
+    (``ru_maxrss`` is the process's all-time peak, useless after training)."""
+
+    def __enter__(self) -> "PeakMemory":
+        import threading
+        self.base = self.peak = _rss()
+        self._stop = threading.Event()
+
+        def sample() -> None:
+            while not self._stop.wait(0.002):
+                self.peak = max(self.peak, _rss())
+        self._thread = threading.Thread(target=sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, _rss())
+
+    @property
+    def mb(self) -> float:
+        return (self.peak - self.base) / 1e6
+
+
+def _rss() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize()
+
+
+def big_scan(model, keyframe: Keyframe, repeats: int) -> None:
+    """The seed use case: a high-resolution scan moved by the model of its rough template.
+
+    The scan is keyframe 0 subdivided (each triangle into four, about 4× the vertices), so
+    it lies on the keyframe; each time is a ratio to ``points`` of the keyframe itself."""
+    from core.frames import deform
+    scan = trimesh.Trimesh(keyframe.vertices, keyframe.faces, process=False).subdivide()
+    pts = np.asarray(scan.vertices)
+    print(f"\n| deform a {len(pts):,}-vertex scan | seconds | × points of the "
+          f"{len(keyframe.vertices):,}-vertex keyframe | peak extra memory (MB) |")
+    print("|---|---|---|---|")
+    for t in (0.25, 0.5, 1.0, 1.25):
+        own = timed(lambda: frame_at(model, t, "points", source_keyframe=0), repeats)
+        with PeakMemory() as mem:
+            took = timed(lambda: deform(model, pts, 0, t), repeats)
+        note = " (extrapolated)" if t > model.timeline.end else ""
+        print(f"| t = {t}{note} | {took:.3f} | {took / own:.2f} | {mem.mb:.0f} |")
 
 
 def curve(data: Path, budgets: list[float], default_s: float, resolution: int) -> None:

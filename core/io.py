@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import json
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -130,6 +131,30 @@ def write_frame(vertices: np.ndarray, faces: np.ndarray | None, fmt: str,
             return "".join(f"v {a:.6f} {b:.6f} {c:.6f}\n" for a, b, c in v).encode()
     out = geom.export(file_type=fmt)
     return out.encode() if isinstance(out, str) else out
+
+
+def stream_frames(frames: Iterator[np.ndarray], count: int, n_points: int,
+                  faces: np.ndarray | None, fmt: str, times: list[float]) -> Iterator[bytes]:
+    """Several frames of one point set as one ``npy`` array of shape (count·N, 3) or one
+    ``json`` document, written frame by frame: only one frame is ever held."""
+    if fmt == "npy":
+        header = io.BytesIO()
+        np.lib.format.write_array_header_1_0(header, {
+            "descr": np.lib.format.dtype_to_descr(np.dtype(np.float32)),
+            "fortran_order": False, "shape": (count * n_points, 3)})
+        yield header.getvalue()
+        for v in frames:
+            yield np.ascontiguousarray(v, np.float32).tobytes()
+        return
+    if fmt != "json":
+        raise ValueError("several frames are written as npy or json")
+    f = None if faces is None else np.asarray(faces, np.int64).tolist()
+    yield (json.dumps({"t": times, "faces": f}, separators=(",", ":"))[:-1]
+           + ',"vertices":[').encode()
+    for i, v in enumerate(frames):
+        rows = np.asarray(v, np.float32).round(6).tolist()
+        yield (("," if i else "") + json.dumps(rows, separators=(",", ":"))).encode()
+    yield b"]}"
 
 
 def _empty(fmt: str) -> bytes:

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from torch import Tensor
 
 MAX_ANCHORS = 20_000
-NEIGHBOURS = 8
+NEIGHBOURS = 4
 OUTLIER_FACTOR = 4.0   # × the median residual: an estimated match beyond it is not obeyed
 
 
@@ -47,18 +47,26 @@ class PairLanding:
         if len(at) == 0:
             return np.zeros_like(x)
         k = min(NEIGHBOURS, len(at))
-        dist, idx = cKDTree(at).query(x, k)
+        dist, idx = self._tree(forward).query(x, k)
         dist, idx = dist.reshape(len(x), k), idx.reshape(len(x), k)
         # Inverse-distance weights: exact at an anchor (a matched point lands on its target),
         # the nearest anchors' mean between them. Measured on the 13k-vertex mocap pair with
         # 10% of the true matches (carried-source RMSE at the next keyframe, flow alone 3.9
-        # cm): inverse distance² over 8 anchors 1.6 cm; Gaussian means of 16 over 1.5–5
-        # spacings 1.7–1.9 cm, with the matched points left 0.5–1.5 cm off.
+        # cm): inverse distance² over 4 / 8 / 16 anchors 1.58 / 1.61 / 1.72 cm; Gaussian
+        # means of 16 over 1.5–5 spacings 1.7–1.9 cm, with the matched points left 0.5–1.5
+        # cm off. Four neighbours are also the cheapest (a 13k-point frame: +12 ms).
         w = 1.0 / (dist ** 2 + 1e-12)
         mean = np.einsum("nk,nkc->nc", w, res[idx]) / w.sum(1, keepdims=True)
         # Full strength within a radius of an anchor, fading out beyond it.
         gap = np.maximum(dist[:, 0] - self.radius, 0.0)
         return mean * np.exp(-0.5 * (gap / self.radius) ** 2)[:, None]
+
+    def _tree(self, forward: bool) -> cKDTree:
+        # Built once per direction: a frame request is then a query, not a rebuild.
+        cache = self.__dict__.setdefault("_trees", {})
+        if forward not in cache:
+            cache[forward] = cKDTree(self.forward_at if forward else self.backward_at)
+        return cache[forward]
 
     def to_payload(self) -> dict:
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a, np.float32))  # noqa: E731

@@ -11,6 +11,7 @@ def test_speed_benchmark_runs(capsys):
     speed.main(["--train-s", "2", "--repeats", "1", "--data", "/nonexistent"])
     out = capsys.readouterr().out
     assert "training step" in out and "mesh" in out and "cold" in out
+    assert re.search(r"\| deform a [\d,]+-vertex scan", out) and "(extrapolated)" in out
     assert "training curve skipped" in out
 
 

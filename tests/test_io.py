@@ -117,3 +117,16 @@ def test_an_empty_frame_is_a_valid_empty_file(fmt):
     else:  # a reader takes it, and finds nothing in it
         scene = trimesh.load(trimesh.util.wrap_as_stream(blob), file_type=fmt)
         assert isinstance(scene, trimesh.Scene) and len(scene.geometry) == 0
+
+
+def test_streamed_frames_are_the_arrays_a_reader_expects():
+    import io as _io
+    import json as _json
+    from core.io import stream_frames
+    frames = [np.random.default_rng(i).normal(size=(5, 3)) for i in range(3)]
+    npy = b"".join(stream_frames(iter(frames), 3, 5, None, "npy", [0.1, 0.2, 0.3]))
+    np.testing.assert_allclose(np.load(_io.BytesIO(npy)), np.concatenate(frames), rtol=1e-6)
+    faces = np.array([[0, 1, 2]])
+    doc = _json.loads(b"".join(stream_frames(iter(frames), 3, 5, faces, "json", [0.1, 0.2, 0.3])))
+    assert doc["t"] == [0.1, 0.2, 0.3] and doc["faces"] == [[0, 1, 2]]
+    np.testing.assert_allclose(np.array(doc["vertices"]), np.stack(frames), atol=1e-5)

@@ -289,7 +289,10 @@ def test_a_pair_can_be_trained_without_matches(service):
         points = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "points"})
         moved = c.post(f"/sequences/{sid}/deform", data={"t": "0.5"},
                        files={"file": pts[0]})
-        for r in (points, moved):
+        streamed = c.post(f"/sequences/{sid}/deform", data={"t": "[0.2, 0.5]",
+                                                             "format": "npy"},
+                          files={"file": pts[0]})
+        for r in (points, moved, streamed):
             assert r.status_code == 409, r.text
             assert r.headers["content-type"] == "application/problem+json"
             assert "kind=mesh" in r.json()["detail"]
@@ -328,6 +331,14 @@ def test_deform_an_untrained_scan(service, trained):
                       files={"file": ("scan.ply", scan.export(file_type="ply"))},
                       data={"t": "[0.0, 0.5, 1.0]", "format": "npy"})
         assert npy(many.content).shape == (3 * len(scan.vertices), 3)
+        # Streamed frame by frame, the same numbers as one time at a time.
+        doc = c.post(f"/sequences/{sid}/deform",
+                     files={"file": ("scan.ply", scan.export(file_type="ply"))},
+                     data={"t": "[0.5, 1.0]", "format": "json"}).json()
+        assert doc["t"] == [0.5, 1.0] and len(doc["faces"]) == len(scan.faces)
+        np.testing.assert_allclose(doc["vertices"][1], body["vertices"], atol=1e-5)
+        np.testing.assert_allclose(npy(many.content).reshape(3, -1, 3)[2], body["vertices"],
+                                   atol=1e-5)
 
 
 def test_model_export_list_and_delete(service, trained):

@@ -8,12 +8,13 @@ from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, File, Form, Header, Query, Request, Response, UploadFile
+from fastapi.responses import StreamingResponse
 from fastapi.concurrency import run_in_threadpool
 
 from core import artifact
-from core.advect import TooMuchWork, integration_steps
+from core.advect import TooMuchWork, check_carried, integration_steps
 from core.frames import default_kind, deform, frame_at
-from core.io import MEDIA_TYPES, read_keyframe, write_frame
+from core.io import MEDIA_TYPES, read_keyframe, stream_frames, write_frame
 
 from ..db import SequenceRow
 from ..deps import SettingsDep, StoreDep, etag_matches, row_or_404
@@ -150,15 +151,16 @@ async def deform_upload(
     if steps * len(kf.vertices) > settings.max_point_steps:  # before any of it is done
         raise TooMuchWork(len(kf.vertices), steps, settings.max_point_steps)
 
-    def run() -> bytes:
-        outs = [deform(model, kf.vertices, keyframe, x) for x in times]
-        if len(outs) == 1:
-            return write_frame(outs[0], kf.faces, format, {"t": times[0]})
-        if format == "npy":
-            return write_frame(np.stack(outs).reshape(-1, 3), None, "npy")
-        return json.dumps({"t": times, "faces": None if kf.faces is None else kf.faces.tolist(),
-                           "vertices": [o.astype(np.float32).round(6).tolist() for o in outs]}
-                          ).encode()
-    body = await run_in_threadpool(run)
-    return Response(body, media_type=MEDIA_TYPES[format],
-                    headers={"X-Times": json.dumps(times)})
+    headers = {"X-Times": json.dumps(times)}
+    if len(times) == 1:
+        body = await run_in_threadpool(lambda: write_frame(
+            deform(model, kf.vertices, keyframe, times[0]), kf.faces, format, {"t": times[0]}))
+        return Response(body, media_type=MEDIA_TYPES[format], headers=headers)
+    # Several times are streamed frame by frame (one frame held at a time, whatever the
+    # scan's size), so whatever could refuse them is checked before the first byte.
+    for x in times:
+        check_carried(model, start, x)
+    frames = (deform(model, kf.vertices, keyframe, x) for x in times)
+    return StreamingResponse(stream_frames(frames, len(times), len(kf.vertices), kf.faces,
+                                           format, times),
+                             media_type=MEDIA_TYPES[format], headers=headers)
