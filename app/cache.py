@@ -6,6 +6,7 @@ Keys include the model's identity, so a retrained sequence never serves an old f
 from __future__ import annotations
 
 import threading
+import time
 from collections import OrderedDict
 from typing import Callable, Generic, Hashable, TypeVar
 
@@ -45,7 +46,45 @@ class LRU(Generic[V]):
                 self.weight -= self._data.popitem(last=False)[1][1]
         return value, False
 
+    def peek(self, key: Hashable) -> V | None:
+        """The value if cached (and now most recent), else None; never makes one."""
+        with self._lock:
+            if key not in self._data:
+                return None
+            self._data.move_to_end(key)
+            return self._data[key][0]
+
     def drop(self, predicate: Callable[[Hashable], bool]) -> None:
         with self._lock:
             for k in [k for k in self._data if predicate(k)]:
                 self.weight -= self._data.pop(k)[1]
+
+
+class Expiring(Generic[V]):
+    """A few values kept for ``ttl_s`` seconds each (at most ``capacity``, oldest out)."""
+
+    def __init__(self, ttl_s: float, capacity: int = 1024) -> None:
+        self.ttl_s, self.capacity = ttl_s, capacity
+        self._data: OrderedDict[Hashable, tuple[V, float]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Hashable) -> V | None:
+        with self._lock:
+            hit = self._data.get(key)
+            if hit is None or hit[1] < time.monotonic():
+                self._data.pop(key, None)
+                return None
+            return hit[0]
+
+    def put(self, key: Hashable, value: V) -> None:
+        if self.ttl_s <= 0:
+            return
+        with self._lock:
+            self._data[key] = (value, time.monotonic() + self.ttl_s)
+            self._data.move_to_end(key)
+            while len(self._data) > self.capacity:
+                self._data.popitem(last=False)
+
+    def drop(self, key: Hashable) -> None:
+        with self._lock:
+            self._data.pop(key, None)

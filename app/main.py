@@ -9,7 +9,7 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from . import problems
-from .cache import LRU
+from .cache import LRU, Expiring
 from .deps import require_api_key
 from .jobs import job_store
 from .quota import UploadQuota
@@ -30,6 +30,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = job_store(settings.resolved_database_url())
     app.state.models = LRU(settings.model_cache_entries)
     app.state.frames = LRU(settings.frame_cache_bytes, weigh=len)
+    app.state.ready_rows = Expiring(settings.ready_row_ttl_s)
     problems.install(app)
 
     quota = UploadQuota(settings.client_upload_bytes_per_hour)

@@ -79,11 +79,16 @@ class SequenceOut(BaseModel):
             progress=row.progress or {}, attempts=row.attempts, error=row.error,
             cancel_requested=row.cancel_requested, train_seconds=row.train_seconds,
             matches=row.matches,
-            default_kind=kind_for(all(k["kind"] == "mesh" for k in row.keyframes),
-                                  any(m["origin"] == "none" for m in row.matches or [])),
+            default_kind=row_default_kind(row),
             up_axis=(row.options or {}).get("up_axis") or up_axis_of(row.keyframes[0]),
             links={"self": base, "frame": f"{base}/frame", "model": f"{base}/model",
                    "cancel": f"{base}/cancel", "deform": f"{base}/deform"})
+
+
+def row_default_kind(row: SequenceRow) -> str:
+    """``core.frames.default_kind`` from the stored row, without loading the model."""
+    return kind_for(all(k["kind"] == "mesh" for k in row.keyframes),
+                    any(m["origin"] == "none" for m in row.matches or []))
 
 
 def up_axis_of(summary: dict, clearly: float = 1.2) -> str:

@@ -50,6 +50,9 @@ class Settings(BaseSettings):
     frame_cache_bytes: int = Field(256 * 1024**2, description="rendered frames kept in memory "
                                                            "per API process, in bytes")
     model_cache_entries: int = 8
+    ready_row_ttl_s: float = Field(
+        2.0, description="a ready sequence's row is reused this long by frame requests (a "
+                         "delete through another API process is seen within it; 0: never)")
     worker_threads: int | None = None
 
     def resolved_database_url(self) -> str:

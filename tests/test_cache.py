@@ -28,3 +28,21 @@ def test_entries_count_one_each_by_default_and_drop_gives_their_weight_back():
     assert cache.weight == 2 and not cache.get_or_make("a", object)[1]
     cache.drop(lambda k: True)
     assert cache.weight == 0
+
+
+def test_expiring_values_are_forgotten_after_their_ttl_or_when_dropped():
+    import time
+    from app.cache import Expiring
+    rows = Expiring(0.2, capacity=2)
+    rows.put("a", 1)
+    assert rows.get("a") == 1
+    rows.put("b", 2)
+    rows.put("c", 3)                      # over capacity: the oldest goes
+    assert rows.get("a") is None and rows.get("c") == 3
+    rows.drop("c")
+    assert rows.get("c") is None
+    time.sleep(0.25)
+    assert rows.get("b") is None          # expired
+    off = Expiring(0.0)
+    off.put("a", 1)
+    assert off.get("a") is None           # a TTL of 0 keeps nothing

@@ -360,6 +360,15 @@ def test_model_export_list_and_delete(service, trained):
         assert c.get(f"/sequences/{other}/frame", params={"t": 0.5}).status_code == 409
         assert c.delete(f"/sequences/{other}").status_code == 204
         assert c.get(f"/sequences/{other}").status_code == 404
+        # A ready one whose frame and row the API holds in memory is gone at once, too.
+        r = upload(c, sphere_files(0.1), draft_manifest(2))
+        done = r.json()["id"]
+        assert wait_status(c, done, {"ready", "failed"})["status"] == "ready"
+        params = {"t": 0.5, "kind": "points", "format": "npy"}
+        assert c.get(f"/sequences/{done}/frame", params=params).headers["x-cache"] == "miss"
+        assert c.get(f"/sequences/{done}/frame", params=params).headers["x-cache"] == "hit"
+        assert c.delete(f"/sequences/{done}").status_code == 204
+        assert c.get(f"/sequences/{done}/frame", params=params).status_code == 404
 
 
 def test_idempotency_key(service):

@@ -63,7 +63,7 @@ async def get_animation(
         if steps * points > settings.max_point_steps:
             raise TooMuchWork(points, steps, settings.max_point_steps)
 
-    key = ("animation", sequence_id, model_key[1:], t0, t1, fps, kind, source_keyframe,
+    key = (sequence_id, "animation", model_key[1:], t0, t1, fps, kind, source_keyframe,
            resolution)
     etag = 'W/"' + hashlib.sha256(repr(key).encode()).hexdigest()[:32] + '"'
     headers = {"ETag": etag, "X-Kind": kind, "X-Frames": str(len(times)),

@@ -8,17 +8,18 @@ from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, File, Form, Header, Query, Request, Response, UploadFile
-from fastapi.responses import StreamingResponse
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
 
 from core import artifact
 from core.advect import TooMuchWork, check_carried, integration_steps
-from core.frames import default_kind, deform, frame_at
+from core.frames import deform, frame_at
 from core.io import MEDIA_TYPES, read_keyframe, stream_frames, write_frame
 
 from ..db import SequenceRow
 from ..deps import SettingsDep, StoreDep, etag_matches, row_or_404
 from ..problems import ProblemError, problem_responses
+from ..schemas import row_default_kind
 from ..sequences import upload_name
 
 router = APIRouter(prefix="/sequences", tags=["frames"])
@@ -30,12 +31,27 @@ FRAME_RESPONSES = {
 }
 
 
-def ready_model(request: Request, store, sequence_id: str):
-    row = row_or_404(store, sequence_id)
-    if row.status != "ready":
-        raise ProblemError(409, f"sequence {sequence_id} is {row.status}; frames are available "
-                                "once it is ready")
-    key = (sequence_id, row.attempts, str(row.finished_at))
+def ready_row(request: Request, store, sequence_id: str) -> tuple[SequenceRow, tuple]:
+    """The sequence, which must be ready, and its model's identity (id, attempt, finish).
+
+    A ready row is kept for ``ready_row_ttl_s``: a ready sequence's model never changes
+    (only deletion ends it, and this process forgets it then), so a cached frame is served
+    without touching the database; another API process's delete is seen within the TTL.
+    """
+    rows = request.app.state.ready_rows
+    row = rows.get(sequence_id)
+    if row is None:
+        row = row_or_404(store, sequence_id)
+        if row.status != "ready":
+            raise ProblemError(409, f"sequence {sequence_id} is {row.status}; frames are "
+                                    "available once it is ready")
+        rows.put(sequence_id, row)
+    return row, (sequence_id, row.attempts, str(row.finished_at))
+
+
+def load_model(request: Request, store, model_key: tuple):
+    """The trained model (from the LRU of loaded models, or read from its stored bytes)."""
+    sequence_id = model_key[0]
 
     def load():
         blob = store.get_blob(sequence_id, "model")
@@ -48,8 +64,12 @@ def ready_model(request: Request, store, sequence_id: str):
                                     f"read by this version of the service ({exc}); upload the "
                                     f"keyframes again to train a new one",
                                "Model from an incompatible version") from None
-    model, _ = request.app.state.models.get_or_make(key, load)
-    return row, key, model
+    return request.app.state.models.get_or_make(model_key, load)[0]
+
+
+def ready_model(request: Request, store, sequence_id: str):
+    row, key = ready_row(request, store, sequence_id)
+    return row, key, load_model(request, store, key)
 
 
 def check_t(row: SequenceRow, t: float, window: float) -> bool:
@@ -81,9 +101,14 @@ async def get_frame(
     if resolution > settings.max_resolution:
         raise ProblemError(422, f"resolution {resolution} exceeds the limit of "
                                 f"{settings.max_resolution}")
-    row, model_key, model = await run_in_threadpool(ready_model, request, store, sequence_id)
+    rows = request.app.state.ready_rows
+    row = rows.get(sequence_id)
+    if row is not None:  # the cached path stays on the event loop: no thread, no database
+        model_key = (sequence_id, row.attempts, str(row.finished_at))
+    else:
+        row, model_key = await run_in_threadpool(ready_row, request, store, sequence_id)
     extrapolated = check_t(row, t, settings.extrapolation_window)
-    kind = default_kind(model) if kind is None else kind
+    kind = row_default_kind(row) if kind is None else kind
     if source_keyframe is not None and source_keyframe >= len(row.times):
         raise ProblemError(422, f"source_keyframe must be in 0..{len(row.times) - 1}")
     key = (sequence_id, model_key[1:], float(t), kind, format, resolution, largest_only,
@@ -95,14 +120,19 @@ async def get_frame(
     if etag_matches(if_none_match, etag):
         return Response(status_code=304, headers=headers)
 
-    def render() -> bytes:
-        frame = frame_at(model, float(t), kind, resolution=resolution,
-                         largest_only=largest_only, source_keyframe=source_keyframe,
-                         max_point_steps=settings.max_point_steps)
-        return write_frame(frame.vertices, frame.faces, format,
-                           {"t": t, "kind": kind, "extrapolated": extrapolated})
-    body, cached = await run_in_threadpool(request.app.state.frames.get_or_make, key, render)
-    headers["X-Cache"] = "hit" if cached else "miss"
+    body = request.app.state.frames.peek(key)
+    headers["X-Cache"] = "miss" if body is None else "hit"
+    if body is None:
+        def render() -> bytes:
+            model = load_model(request, store, model_key)
+            frame = frame_at(model, float(t), kind, resolution=resolution,
+                             largest_only=largest_only, source_keyframe=source_keyframe,
+                             max_point_steps=settings.max_point_steps)
+            return write_frame(frame.vertices, frame.faces, format,
+                               {"t": t, "kind": kind, "extrapolated": extrapolated})
+        body, cached = await run_in_threadpool(request.app.state.frames.get_or_make, key,
+                                               render)
+        headers["X-Cache"] = "hit" if cached else "miss"
     return Response(body, media_type=MEDIA_TYPES[format], headers=headers)
 
 

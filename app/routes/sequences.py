@@ -193,6 +193,7 @@ def delete_sequence(sequence_id: str, request: Request, store: StoreDep) -> Resp
     store.request_cancel(sequence_id)  # a worker still training it stops at its heartbeat
     if not store.delete(sequence_id):
         raise ProblemError(404, f"no sequence {sequence_id}")
+    request.app.state.ready_rows.drop(sequence_id)
     request.app.state.models.drop(lambda k: k[0] == sequence_id)
     request.app.state.frames.drop(lambda k: k[0] == sequence_id)
     return Response(status_code=204)
