@@ -8,7 +8,7 @@ For every pair and input kind it runs the spectral matcher behind
 ``core.correspondence.estimate_correspondence`` (with its reliability gate) and prints a
 markdown table: mean geodesic error / √area and the share of points within 5% of the
 target's diameter, both for the dense map (every source point) and for the matches the
-estimator kept, plus the number kept (or "refused" when too few pass its checks to be
+estimator kept (and their mean geodesic error in cm), plus the number kept (or "refused" when too few pass its checks to be
 trusted) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
 ground-truth target mesh; a point-cloud or scan point stands for the mesh vertex its
 ground-truth triangle weights most.
@@ -144,21 +144,22 @@ def run_case(case: Case, n_points: int, seed: int) -> dict:
     diameter = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
     rng = np.random.default_rng(seed)
 
-    def score(src_idx: np.ndarray, tgt_idx: np.ndarray) -> tuple[float, float]:
+    def score(src_idx: np.ndarray, tgt_idx: np.ndarray) -> tuple[float, float, float]:
         valid = case.src_truth[src_idx] >= 0
         src_idx, tgt_idx = src_idx[valid], tgt_idx[valid]
         pick = rng.choice(len(src_idx), min(n_points, len(src_idx)), replace=False)
         err = geodesic_errors(case, src_idx[pick], tgt_idx[pick], solver)
         err = np.where(np.isfinite(err), err, diameter)  # another component: a miss
-        return float(err.mean() / sqrt_area), float(np.mean(err < 0.05 * diameter))
+        return (float(err.mean() / sqrt_area), float(np.mean(err < 0.05 * diameter)),
+                100 * float(err.mean()))
 
-    d_err, d_ok = score(dense.source_rows, dense.dense)
+    d_err, d_ok, _ = score(dense.source_rows, dense.dense)
     if corr is None:
-        k_err, k_ok, kept = float("nan"), float("nan"), "refused"
+        k_err, k_ok, k_cm, kept = float("nan"), float("nan"), float("nan"), "refused"
     else:
-        (k_err, k_ok), kept = score(corr.source, corr.target), str(len(corr))
+        (k_err, k_ok, k_cm), kept = score(corr.source, corr.target), str(len(corr))
     return {"dense_err": d_err, "dense_ok": d_ok, "kept_err": k_err, "kept_ok": k_ok,
-            "kept": kept, "n": len(case.source.vertices), "seconds": seconds}
+            "kept_cm": k_cm, "kept": kept, "n": len(case.source.vertices), "seconds": seconds}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -172,8 +173,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     print(f"data: {args.data}\n")
     print("| pair | input | points | dense geo err/√A | dense ≤5% | kept | kept geo err/√A "
-          "| kept ≤5% | seconds |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| kept ≤5% | kept mean err (cm) | seconds |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for kind in args.inputs.split(","):
         for pair in args.cases.split(","):
             case = load_case(args.data, pair, kind, args.seed)
@@ -183,7 +184,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"| {pair} | {kind} | {r['n']} | {r['dense_err']:.4f} "
                   f"| {100 * r['dense_ok']:.1f}% "
                   f"| {r['kept']} | {r['kept_err']:.4f} | {100 * r['kept_ok']:.1f}% "
-                  f"| {r['seconds']:.1f} |", flush=True)
+                  f"| {r['kept_cm']:.2f} | {r['seconds']:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
     python -m bench.quality --data ../shared/data/human-13k
         [--scenarios pair,sequence,large,non_isometric,partial,topology,scans]
         [--budget 120] [--fraction 0.1] [--resolution 128]
-        [--correspondences truth|estimated|both] [--pictures bench/out]
+        [--correspondences truth|estimated|both|none] [--pictures bench/out]
 
 For each scenario it trains one model, with the ground-truth correspondences subsampled to
 ``--fraction`` or with estimated ones, and prints markdown tables: CD (×10⁴), HD (×10²),
@@ -28,10 +28,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 import trimesh
 
 from core.config import TrainConfig
-from core.frames import deform, frame_at
+from core.advect import advect_normalised
+from core.frames import Frame, deform, frame_at
 from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
                             subsample_correspondence)
 from core.metrics import mesh_chamfer_hausdorff, rmse, surface_area, surface_area_std
@@ -115,12 +117,16 @@ def load(data: Path, name: str) -> Scenario:
 
 
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
-        estimated: bool = False, pictures: Path | None = None) -> dict:
+        matches: str = "truth", pictures: Path | None = None) -> dict:
+    """``matches``: "truth" (``fraction`` of the true ones), "estimated" or "none"."""
     rng = np.random.default_rng(seed)
     kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
-    corr = [None] * (len(kfs) - 1) if estimated else \
-        [subsample_correspondence(t, fraction, rng) for t in sc.truth]
-    name = sc.name + (" (estimated corr.)" if estimated else "")
+    corr = {"estimated": lambda: [None] * (len(kfs) - 1),
+            "none": lambda: [PairCorrespondence.none()] * (len(kfs) - 1),
+            "truth": lambda: [subsample_correspondence(t, fraction, rng) for t in sc.truth],
+            }[matches]()
+    name = sc.name + {"truth": "", "estimated": " (estimated corr.)",
+                      "none": " (no corr.)"}[matches]
     cfg = TrainConfig(budget_s=budget * (len(kfs) - 1), steps=100000, seed=seed)
     t0 = time.perf_counter()
     try:
@@ -142,16 +148,17 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
         p = int(np.clip(np.searchsorted(sc.key_times, t, side="right") - 1, 0, len(kfs) - 2))
         a = (t - sc.key_times[p]) / (sc.key_times[p + 1] - sc.key_times[p])
         near = p if a < 0.5 else p + 1
-        adv = frame_at(model, t, "advected")
-        flow = _flow_only(model, lambda: frame_at(model, t, "advected"))
         imp = frame_at(model, t, "mesh", resolution=resolution)
-        candidates = [("ours (advected)", adv.vertices, adv.faces),
-                      ("ours (advected, flow only)", flow.vertices, flow.faces),
-                      ("ours (implicit)", imp.vertices, imp.faces),
+        candidates = [("ours (implicit)", imp.vertices, imp.faces),
                       ("nearest keyframe", sc.keyframes[near], sc.faces[near])]
         if sc.same_topology:
             lerp = (1 - a) * sc.keyframes[p] + a * sc.keyframes[p + 1]
-            candidates.insert(2, ("linear interpolation", lerp, sc.faces[0]))
+            candidates.insert(0, ("linear interpolation", lerp, sc.faces[0]))
+        if not model.unmatched_pairs:  # the service carries no points through such a pair
+            adv = frame_at(model, t, "advected")
+            flow = _flow_only(model, lambda: frame_at(model, t, "advected"))
+            candidates[:0] = [("ours (advected)", adv.vertices, adv.faces),
+                              ("ours (advected, flow only)", flow.vertices, flow.faces)]
         for method, v, f in candidates:
             add(method, "area", surface_area(v, f))
         if t in sc.key_times and eval_times:
@@ -178,10 +185,10 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
         }
     out = {"scenario": name, "train_s": train_s, "steps": result.steps, "methods": summary,
            **end}
-    if pictures is not None:
+    if pictures is not None and not model.unmatched_pairs:
         from bench.pictures import scenario_picture
         out["picture"] = str(scenario_picture(sc, model, pictures / f"{sc.name}"
-                                              f"{'-estimated' if estimated else ''}.png"))
+                                              f"{'' if matches == 'truth' else '-' + matches}.png"))
     return out
 
 
@@ -194,12 +201,24 @@ def _flow_only(model, make):
         model.landing = kept
 
 
+def _carried_anyway(model, sc: Scenario, t_end: float):
+    """Keyframe 0 carried by V to ``t_end`` even through pairs trained without matches."""
+    norm = model.normalisation
+    x = torch.as_tensor(norm.forward(sc.keyframes[0]), dtype=torch.float32)
+    moved = advect_normalised(model, x, float(sc.key_times[0]), t_end, land=False)
+    return Frame(t_end, "advected", norm.inverse(moved.numpy().astype(np.float64)),
+                 sc.faces[0], False, 0)
+
+
 def _where_the_source_ends(sc: Scenario, model) -> dict:
     """P-RMSE of the carried source (or scan), with landing and by the flow alone, and
     CD/HD of the carried mesh at the end."""
     t_end = float(sc.key_times[-1])
-    moved = frame_at(model, t_end, "advected", source_keyframe=0)
-    flow = _flow_only(model, lambda: frame_at(model, t_end, "advected", source_keyframe=0))
+    if model.unmatched_pairs:  # what V alone does there (the service refuses to serve it)
+        moved = flow = _carried_anyway(model, sc, t_end)
+    else:
+        moved = frame_at(model, t_end, "advected", source_keyframe=0)
+        flow = _flow_only(model, lambda: frame_at(model, t_end, "advected", source_keyframe=0))
     last = sc.keyframes[-1]
     if len(sc.truth) == 1:
         truth = sc.truth[0]
@@ -210,7 +229,7 @@ def _where_the_source_ends(sc: Scenario, model) -> dict:
     cd, hd = mesh_chamfer_hausdorff(moved.vertices, moved.faces, last, sc.faces[-1])
     out = {"p_rmse_cm": 100 * p_rmse, "p_rmse_flow_cm": 100 * p_flow,
            "end_cd_x1e4": 1e4 * cd, "end_hd_x1e2": 1e2 * hd}
-    if sc.probe_points is not None:
+    if sc.probe_points is not None and not model.unmatched_pairs:
         carried = deform(model, sc.probe_points, 0, t_end)
         out["scan_p_rmse_cm"] = 100 * rmse(carried, sc.probe_truth)
         out["scan_still_p_rmse_cm"] = 100 * rmse(sc.probe_points, sc.probe_truth)
@@ -252,8 +271,11 @@ def main(argv: list[str] | None = None) -> None:
                     help="training seconds per pair of keyframes (a sequence of K keyframes "
                          "gets K-1 times this)")
     ap.add_argument("--fraction", type=float, default=0.1)
-    ap.add_argument("--correspondences", choices=["truth", "estimated", "both"], default="truth",
-                    help="train on --fraction of the true matches, on estimated ones, or both")
+    ap.add_argument("--correspondences", choices=["truth", "estimated", "both", "none"],
+                    default="truth",
+                    help="train on --fraction of the true matches, on estimated ones, both, or "
+                         "without matches (then the source is carried by V alone, which the "
+                         "service would refuse to serve)")
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pictures", type=Path, help="write a PNG per scenario into this folder")
@@ -262,11 +284,11 @@ def main(argv: list[str] | None = None) -> None:
     if not args.data.exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
     results = []
-    modes = {"truth": [False], "estimated": [True], "both": [False, True]}[args.correspondences]
+    modes = {"both": ["truth", "estimated"]}.get(args.correspondences, [args.correspondences])
     for name in args.scenarios.split(","):
-        for estimated in modes:
+        for matches in modes:
             r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
-                    args.seed, estimated, args.pictures)
+                    args.seed, matches, args.pictures)
             results.append(r)
             print(table([r]), flush=True)
     print("\n" + table(results))

@@ -12,8 +12,9 @@ A piece that leaves a keyframe into its pair ends corrected toward the pair's ma
 matched points reach their targets at the next keyframe.
 
 Points are carried only through pairs trained with matches: where a pair had none, V follows
-φ's level sets but nothing ties it to where surface points go (measured: carried points 34 cm
-off their targets on the 5k-vertex body, against 6 cm with 10% of the true matches), so
+φ's level sets but nothing ties it to where surface points go (``bench.quality
+--correspondences none``: carried points 32.6 cm off their targets on the 5k-vertex body,
+against 3.4 cm with 10% of the true matches), so
 ``advect`` raises ``UnmatchedPairs`` rather than return points that look right and are not.
 """
 

@@ -74,3 +74,15 @@ def test_extrapolation_benchmark_runs(shared_data, capsys):
     rows = [line for line in out.splitlines() if re.match(r"\| \d", line)]
     assert len(rows) == 8                            # 2 frames after key 1 × 4 methods
     assert sum("1.00×" in row for row in rows) >= 2  # hold is its own reference
+
+
+def test_quality_benchmark_measures_training_without_matches(shared_data, capsys):
+    quality.main(["--data", str(shared_data / "human-5k"), "--scenarios", "pair",
+                  "--budget", "2", "--resolution", "24", "--correspondences", "none"])
+    out = capsys.readouterr().out
+    assert "| pair (no corr.) | ours (implicit) |" in out
+    assert "ours (advected)" not in out       # the service serves no carried points there
+    row = next(line for line in out.splitlines()
+               if line.startswith("| pair (no corr.) |") and "steps" not in line
+               and line.count("|") == 9)
+    assert float(row.split("|")[4]) > 0       # the source carried by V alone: a distance
