@@ -1,16 +1,16 @@
 """Landing: carried points that reach the matches they were trained on.
 
 The matching loss is soft: after training, a pair's matched source points carried by V to
-the next keyframe miss their targets by a residual (2.5 cm RMSE on the 13k-vertex mocap pair
-at 120 s, README). Users who interpolate registrations want the keyframes back at the
+the next keyframe miss their targets by a residual (2.3–2.4 cm RMSE on the 13k-vertex mocap
+pair at 120 s with 10% of the true matches, ``bench.quality``). Users who interpolate registrations want the keyframes back at the
 keyframe times, so the flow's end point is corrected: for pair p the residuals
 
     r_i = target_i − Φ_p(source_i)        (forward, anchored at the source points)
     r'_i = source_i − Φ_p⁻¹(target_i)     (backward, anchored at the target points)
 
 are measured once when training ends, spread to any point x as an inverse-distance mean of
-the anchors near it (exact at an anchor, fading to zero beyond a radius of the nearest one), and blended in along the pair:
-a point leaving keyframe k is moved by Φ(x, s) + s·R(x). This departs from the paper (its
+the anchors near it (exact at an anchor, fading to zero beyond a radius of the nearest one),
+and blended in along the pair: a point leaving keyframe k is moved by Φ(x, s) + s·R(x). This departs from the paper (its
 output is the flow alone); ``ShapeModel.landing = {}`` turns it off, and the quality benchmark
 reports both. Estimated anchors whose residual is far beyond the typical one (a wrong match
 the flow rightly ignored) are dropped rather than obeyed.
@@ -38,7 +38,7 @@ class PairLanding:
     forward: np.ndarray       # (m, 3) what Φ(anchor) lacks to reach its match on k+1
     backward_at: np.ndarray   # (m, 3) anchors on keyframe k+1
     backward: np.ndarray      # (m, 3) what Φ⁻¹(anchor) lacks to reach its match on k
-    radius: float             # Gaussian width of the spread
+    radius: float             # beyond this from the nearest anchor the correction fades
 
     def field(self, x: np.ndarray, forward: bool) -> np.ndarray:
         """The residual at points x (zero far from every anchor)."""
