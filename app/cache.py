@@ -29,10 +29,9 @@ class LRU(Generic[V]):
 
     def get_or_make(self, key: Hashable, make: Callable[[], V]) -> tuple[V, bool]:
         """(value, was_cached)."""
-        with self._lock:
-            if key in self._data:
-                self._data.move_to_end(key)
-                return self._data[key][0], True
+        hit = self.peek(key)
+        if hit is not None:
+            return hit, True
         value = make()
         size = self.weigh(value)
         if size > self.capacity:
@@ -47,7 +46,8 @@ class LRU(Generic[V]):
         return value, False
 
     def peek(self, key: Hashable) -> V | None:
-        """The value if cached (and now most recent), else None; never makes one."""
+        """The value if cached (and now most recent), else None; never makes one (so the
+        values cached must not be None)."""
         with self._lock:
             if key not in self._data:
                 return None

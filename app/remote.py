@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 
 from client import Client, ProblemError
-from core.cli import read_correspondence_file
+from core.cli import read_correspondence_files
 from core.io import read_keyframe_file, write_frame
 
 
@@ -46,10 +46,8 @@ def train(api: Client, args: argparse.Namespace) -> int:
     n_pairs = len(args.keyframes) - 1
     corr = None
     if args.corr:
-        if len(args.corr) != n_pairs:
-            raise ValueError(f"--corr must be given once per consecutive pair ({n_pairs})")
-        pairs = [read_correspondence_file(Path(p)) for p in args.corr]
-        corr = [np.stack([c.source, c.target], axis=1) for c in pairs]
+        corr = [np.stack([c.source, c.target], axis=1)
+                for c in read_correspondence_files(args.corr, n_pairs)]
     elif args.same_order:
         corr = "same_order"
     elif args.no_corr:

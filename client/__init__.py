@@ -115,17 +115,15 @@ class Client:
               as_mesh: bool = False) -> np.ndarray | trimesh.Trimesh:
         """The shape at t: vertices as a numpy (N, 3) array, or a trimesh mesh
         (``as_mesh``; points come back as a ``trimesh.PointCloud``)."""
-        params = {"t": t, "format": "npy" if not as_mesh else "ply"}
-        params |= {k: v for k, v in (("kind", kind), ("resolution", resolution),
-                                     ("source_keyframe", source_keyframe)) if v is not None}
-        r = self._send("GET", f"/sequences/{sequence_id}/frame", params=params)
+        data = self.frame_bytes(sequence_id, t, "ply" if as_mesh else "npy", kind=kind,
+                                resolution=resolution, source_keyframe=source_keyframe)
         if not as_mesh:
-            return np.load(io.BytesIO(r.content), allow_pickle=False)
-        return trimesh.load(io.BytesIO(r.content), file_type="ply", process=False)
+            return np.load(io.BytesIO(data), allow_pickle=False)
+        return trimesh.load(io.BytesIO(data), file_type="ply", process=False)
 
     def frame_bytes(self, sequence_id: str, t: float, format: str = "glb", **params: Any) -> bytes:
         """The shape at t as the service encodes it (glb, ply, obj, npy or json)."""
-        q = {"t": t, "format": format, **{k: v for k, v in params.items() if v is not None}}
+        q = {"t": t, "format": format, **_given(params)}
         return self._send("GET", f"/sequences/{sequence_id}/frame", params=q).content
 
     def deform(self, sequence_id: str, points: Any, t: float | Sequence[float],
@@ -144,8 +142,7 @@ class Client:
     def animation(self, sequence_id: str, t0: float | None = None, t1: float | None = None,
                   fps: float = 30.0, kind: str | None = None) -> bytes:
         """The motion from t0 to t1 as one animated glTF binary."""
-        params = {"fps": fps, **{k: v for k, v in (("t0", t0), ("t1", t1), ("kind", kind))
-                                 if v is not None}}
+        params = {"fps": fps, **_given({"t0": t0, "t1": t1, "kind": kind})}
         return self._send("GET", f"/sequences/{sequence_id}/animation", params=params).content
 
     def model(self, sequence_id: str) -> bytes:
@@ -161,6 +158,11 @@ class Client:
 
     def _json(self, method: str, path: str, **kw: Any) -> dict:
         return self._send(method, path, **kw).json()
+
+
+def _given(params: dict[str, Any]) -> dict[str, Any]:
+    """The parameters a caller set (None: leave it to the service's default)."""
+    return {k: v for k, v in params.items() if v is not None}
 
 
 def _problem(r: httpx.Response) -> ProblemError:

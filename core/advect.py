@@ -21,7 +21,7 @@ against 3.4 cm with 10% of the true matches), so
 from __future__ import annotations
 
 import math
-from typing import Iterator
+from typing import Iterable, Iterator
 
 import numpy as np
 import torch
@@ -74,6 +74,15 @@ def integration_steps(timeline: Timeline, t_from: float, t_to: float,
     return sum(_steps(s0, s1, steps_per_pair) for _, s0, s1 in segments(timeline, t_from, t_to))
 
 
+def check_work(timeline: Timeline, t_from: float, times: Iterable[float], points: int,
+               max_point_steps: int, steps_per_pair: int = 6) -> None:
+    """Raise ``TooMuchWork`` if carrying ``points`` points from t_from to every one of
+    ``times`` would cost more than ``max_point_steps`` point-steps in all."""
+    steps = sum(integration_steps(timeline, t_from, float(t), steps_per_pair) for t in times)
+    if steps * points > max_point_steps:
+        raise TooMuchWork(points, steps, max_point_steps)
+
+
 @torch.inference_mode()
 def advect_normalised(model: ShapeModel, x: Tensor, t_from: float, t_to: float,
                       steps_per_pair: int = 6, method: str = "midpoint",
@@ -90,9 +99,7 @@ def advect_normalised(model: ShapeModel, x: Tensor, t_from: float, t_to: float,
     if extrapolation not in EXTRAPOLATION_MODES:
         raise ValueError(f"extrapolation must be one of {EXTRAPOLATION_MODES}")
     if max_point_steps is not None:
-        steps = integration_steps(model.timeline, t_from, t_to, steps_per_pair)
-        if steps * len(x) > max_point_steps:
-            raise TooMuchWork(len(x), steps, max_point_steps)
+        check_work(model.timeline, t_from, [t_to], len(x), max_point_steps, steps_per_pair)
     net = model.net
     x = x.clone()
     for pair, s0, s1 in segments(model.timeline, t_from, t_to):

@@ -33,6 +33,13 @@ def read_correspondence_file(path: Path) -> PairCorrespondence:
     return PairCorrespondence.from_array(arr)
 
 
+def read_correspondence_files(paths: list[str], n_pairs: int) -> list[PairCorrespondence]:
+    """``--corr`` files, one per consecutive pair."""
+    if len(paths) != n_pairs:
+        raise InvalidInput(f"--corr must be given once per consecutive pair ({n_pairs})")
+    return [read_correspondence_file(Path(p)) for p in paths]
+
+
 def _progress_printer(every_s: float = 5.0):
     last = [0.0]
 
@@ -55,9 +62,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     n_pairs = len(keyframes) - 1
     corr: list[PairCorrespondence | None] = [None] * n_pairs
     if args.corr:
-        if len(args.corr) != n_pairs:
-            raise InvalidInput(f"--corr must be given once per consecutive pair ({n_pairs})")
-        corr = [read_correspondence_file(Path(p)) for p in args.corr]
+        corr = read_correspondence_files(args.corr, n_pairs)
     elif args.same_order:
         corr = [same_order_correspondence(a, b) for a, b in zip(keyframes[:-1], keyframes[1:])]
     elif args.no_corr:

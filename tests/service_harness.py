@@ -191,3 +191,14 @@ def wait_status(client: httpx.Client, sid: str, statuses: set[str], timeout: flo
 
 def npy(body: bytes) -> np.ndarray:
     return np.load(io.BytesIO(body))
+
+
+def gltf_accessor(gltf, index: int) -> np.ndarray:
+    """An accessor of a pygltflib document as a numpy array (uint32 or float32)."""
+    acc = gltf.accessors[index]
+    view = gltf.bufferViews[acc.bufferView]
+    dtype = np.uint32 if acc.componentType == 5125 else np.float32
+    width = {"SCALAR": 1, "VEC3": 3}[acc.type]
+    data = np.frombuffer(gltf.binary_blob(), dtype, acc.count * width,
+                         view.byteOffset + (acc.byteOffset or 0))
+    return data.reshape(acc.count, width) if width > 1 else data

@@ -12,6 +12,7 @@ from core.keyframes import Keyframe, Normalisation
 from core.model import FourDeformNet, ShapeModel, Timeline
 from core.sampling import PairData
 from core.train import fit_landing
+from service_harness import gltf_accessor
 
 pygltflib = pytest.importorskip("pygltflib", reason="pygltflib is a dev extra")
 SHIFT = np.array([0.3, 0.0, 0.1])
@@ -48,16 +49,6 @@ def _moving_sphere() -> ShapeModel:
     return model
 
 
-def _read(gltf, index: int) -> np.ndarray:
-    acc = gltf.accessors[index]
-    view = gltf.bufferViews[acc.bufferView]
-    dtype = np.uint32 if acc.componentType == 5125 else np.float32
-    width = {"SCALAR": 1, "VEC3": 3}[acc.type]
-    data = np.frombuffer(gltf.binary_blob(), dtype, acc.count * width,
-                         view.byteOffset + (acc.byteOffset or 0))
-    return data.reshape(acc.count, width) if width > 1 else data
-
-
 def test_frame_times_end_on_t1_and_are_bounded():
     np.testing.assert_allclose(frame_times(0.0, 1.0, 4, 100), [0, 0.25, 0.5, 0.75, 1.0])
     np.testing.assert_allclose(frame_times(0.0, 0.9, 2, 100), [0, 0.5, 0.9])
@@ -76,13 +67,13 @@ def test_advected_animation_is_morph_targets_that_replay_the_frames():
     (prim,) = gltf.meshes[0].primitives
     assert len(prim.targets) == len(times) - 1 == 10
     (sampler,) = gltf.animations[0].samplers
-    np.testing.assert_allclose(_read(gltf, sampler.input), times - times[0], atol=1e-6)
-    weights = _read(gltf, sampler.output).reshape(len(times), -1)
-    base = _read(gltf, prim.attributes.POSITION)
-    faces = _read(gltf, prim.indices).reshape(-1, 3)
+    np.testing.assert_allclose(gltf_accessor(gltf, sampler.input), times - times[0], atol=1e-6)
+    weights = gltf_accessor(gltf, sampler.output).reshape(len(times), -1)
+    base = gltf_accessor(gltf, prim.attributes.POSITION)
+    faces = gltf_accessor(gltf, prim.indices).reshape(-1, 3)
     assert np.array_equal(faces, model.keyframes[0].faces)
     for i, t in enumerate(times):
-        shown = base + sum(w * _read(gltf, prim.targets[j]["POSITION"])
+        shown = base + sum(w * gltf_accessor(gltf, prim.targets[j]["POSITION"])
                            for j, w in enumerate(weights[i]) if w)
         np.testing.assert_allclose(shown, frame_at(model, t, "advected", source_keyframe=0)
                                    .vertices, atol=1e-5)
@@ -97,9 +88,9 @@ def test_implicit_animation_shows_one_mesh_per_frame_in_turn():
     assert len(gltf.nodes) == len(gltf.meshes) == len(times) == 5
     samplers = gltf.animations[0].samplers
     for i, t in enumerate(times):
-        shown = [n for n, s in enumerate(samplers) if _read(gltf, s.output)[i].max() == 1.0]
+        shown = [n for n, s in enumerate(samplers) if gltf_accessor(gltf, s.output)[i].max() == 1.0]
         assert shown == [i] and samplers[i].interpolation == "STEP"
-        centre = _read(gltf, gltf.meshes[i].primitives[0].attributes.POSITION).mean(0)
+        centre = gltf_accessor(gltf, gltf.meshes[i].primitives[0].attributes.POSITION).mean(0)
         np.testing.assert_allclose(centre, SHIFT * t / 2, atol=0.02)
 
 

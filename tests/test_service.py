@@ -12,8 +12,8 @@ import pytest
 import trimesh
 
 from conftest import needs
-from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, npy, sphere_files,
-                             unmatchable_clouds, upload, wait_status)
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, gltf_accessor, npy,
+                             sphere_files, unmatchable_clouds, upload, wait_status)
 
 TRAIN = draft_manifest(6)
 
@@ -137,13 +137,8 @@ def test_an_animation_replays_the_frames_in_one_gltf(service, trained):
         assert "attachment" in r.headers["content-disposition"]
         gltf = pygltflib.GLTF2.load_from_bytes(r.content)
         (prim,) = gltf.meshes[0].primitives
-        blob = gltf.binary_blob()
-
-        def read(i):
-            acc = gltf.accessors[i]
-            off = gltf.bufferViews[acc.bufferView].byteOffset
-            return np.frombuffer(blob, np.float32, acc.count * 3, off).reshape(-1, 3)
-        at_half = read(prim.attributes.POSITION) + read(prim.targets[1]["POSITION"])
+        at_half = (gltf_accessor(gltf, prim.attributes.POSITION)
+                   + gltf_accessor(gltf, prim.targets[1]["POSITION"]))
         frame = c.get(f"/sequences/{sid}/frame", params={
             "t": 0.5, "kind": "advected", "source_keyframe": 0, "format": "json"}).json()
         np.testing.assert_allclose(at_half, frame["vertices"], atol=1e-4)

@@ -8,13 +8,13 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
-from core.advect import TooMuchWork, integration_steps
-from core.animation import TooManyFrames, animate, frame_times
+from core.advect import check_work
+from core.animation import animate, frame_times
 from core.frames import default_kind
 
 from ..deps import SettingsDep, StoreDep, etag_matches
 from ..problems import ProblemError, problem_responses
-from .frames import check_t, ready_model
+from .frames import check_resolution, check_source_keyframe, check_t, ready_model
 
 router = APIRouter(prefix="/sequences", tags=["frames"])
 
@@ -42,26 +42,18 @@ async def get_animation(
     t1 = row.times[-1] if t1 is None else t1
     for t in (t0, t1):
         check_t(row, t, settings.extrapolation_window)
-    if resolution > settings.max_resolution:
-        raise ProblemError(422, f"resolution {resolution} exceeds the limit of "
-                                f"{settings.max_resolution}")
-    if source_keyframe is not None and source_keyframe >= len(row.times):
-        raise ProblemError(422, f"source_keyframe must be in 0..{len(row.times) - 1}")
+    check_resolution(settings, resolution)
+    check_source_keyframe(row, source_keyframe)
     kind = default_kind(model) if kind is None else kind
     limit = settings.max_animation_meshes if kind == "mesh" else settings.max_animation_frames
     try:
         times = frame_times(t0, t1, fps, limit)
-    except TooManyFrames as exc:
-        raise ProblemError(422, str(exc)) from None
-    except ValueError as exc:
+    except ValueError as exc:  # a bad span or rate, or TooManyFrames
         raise ProblemError(422, str(exc)) from None
     if kind != "mesh":  # the carried frames together, before any of them is done
         k = model.timeline.nearest_keyframe(t0) if source_keyframe is None else source_keyframe
-        start = float(model.timeline.times[k])
-        steps = sum(integration_steps(model.timeline, start, float(t)) for t in times)
-        points = len(model.keyframes[k].vertices)
-        if steps * points > settings.max_point_steps:
-            raise TooMuchWork(points, steps, settings.max_point_steps)
+        check_work(model.timeline, float(model.timeline.times[k]), times,
+                   len(model.keyframes[k].vertices), settings.max_point_steps)
 
     key = (sequence_id, "animation", model_key[1:], t0, t1, fps, kind, source_keyframe,
            resolution)

@@ -12,7 +12,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from core import artifact
-from core.advect import TooMuchWork, check_carried, integration_steps
+from core.advect import check_carried, check_work
 from core.frames import deform, frame_at
 from core.io import MEDIA_TYPES, read_keyframe, stream_frames, write_frame
 
@@ -46,12 +46,29 @@ def ready_row(request: Request, store, sequence_id: str) -> tuple[SequenceRow, t
             raise ProblemError(409, f"sequence {sequence_id} is {row.status}; frames are "
                                     "available once it is ready")
         rows.put(sequence_id, row)
-    return row, (sequence_id, row.attempts, str(row.finished_at))
+    return row, model_key(row)
 
 
-def load_model(request: Request, store, model_key: tuple):
-    """The trained model (from the LRU of loaded models, or read from its stored bytes)."""
-    sequence_id = model_key[0]
+def model_key(row: SequenceRow) -> tuple:
+    """The identity of a ready sequence's model: a retrained one never shares it."""
+    return row.id, row.attempts, str(row.finished_at)
+
+
+def check_resolution(settings, resolution: int) -> None:
+    if resolution > settings.max_resolution:
+        raise ProblemError(422, f"resolution {resolution} exceeds the limit of "
+                                f"{settings.max_resolution}")
+
+
+def check_source_keyframe(row: SequenceRow, source_keyframe: int | None) -> None:
+    if source_keyframe is not None and source_keyframe >= len(row.times):
+        raise ProblemError(422, f"source_keyframe must be in 0..{len(row.times) - 1}")
+
+
+def load_model(request: Request, store, key: tuple):
+    """The trained model (from the LRU of loaded models, or read from its stored bytes);
+    ``key`` is its ``model_key``."""
+    sequence_id = key[0]
 
     def load():
         blob = store.get_blob(sequence_id, "model")
@@ -64,7 +81,7 @@ def load_model(request: Request, store, model_key: tuple):
                                     f"read by this version of the service ({exc}); upload the "
                                     f"keyframes again to train a new one",
                                "Model from an incompatible version") from None
-    return request.app.state.models.get_or_make(model_key, load)[0]
+    return request.app.state.models.get_or_make(key, load)[0]
 
 
 def ready_model(request: Request, store, sequence_id: str):
@@ -98,20 +115,16 @@ async def get_frame(
     if_none_match: Annotated[str | None, Header()] = None,
 ) -> Response:
     """The shape at time t. Extrapolated frames carry ``X-Extrapolated: true``."""
-    if resolution > settings.max_resolution:
-        raise ProblemError(422, f"resolution {resolution} exceeds the limit of "
-                                f"{settings.max_resolution}")
-    rows = request.app.state.ready_rows
-    row = rows.get(sequence_id)
+    check_resolution(settings, resolution)
+    row = request.app.state.ready_rows.get(sequence_id)
     if row is not None:  # the cached path stays on the event loop: no thread, no database
-        model_key = (sequence_id, row.attempts, str(row.finished_at))
+        key_of_model = model_key(row)
     else:
-        row, model_key = await run_in_threadpool(ready_row, request, store, sequence_id)
+        row, key_of_model = await run_in_threadpool(ready_row, request, store, sequence_id)
     extrapolated = check_t(row, t, settings.extrapolation_window)
     kind = row_default_kind(row) if kind is None else kind
-    if source_keyframe is not None and source_keyframe >= len(row.times):
-        raise ProblemError(422, f"source_keyframe must be in 0..{len(row.times) - 1}")
-    key = (sequence_id, model_key[1:], float(t), kind, format, resolution, largest_only,
+    check_source_keyframe(row, source_keyframe)
+    key = (sequence_id, key_of_model[1:], float(t), kind, format, resolution, largest_only,
            source_keyframe)
     etag = 'W/"' + hashlib.sha256(repr(key).encode()).hexdigest()[:32] + '"'
     headers = {"ETag": etag, "X-Extrapolated": "true" if extrapolated else "false",
@@ -124,7 +137,7 @@ async def get_frame(
     headers["X-Cache"] = "miss" if body is None else "hit"
     if body is None:
         def render() -> bytes:
-            model = load_model(request, store, model_key)
+            model = load_model(request, store, key_of_model)
             frame = frame_at(model, float(t), kind, resolution=resolution,
                              largest_only=largest_only, source_keyframe=source_keyframe,
                              max_point_steps=settings.max_point_steps)
@@ -177,9 +190,7 @@ async def deform_upload(
                                 f"{settings.max_deform_points}")
 
     start = float(model.timeline.times[keyframe])
-    steps = sum(integration_steps(model.timeline, start, x) for x in times)
-    if steps * len(kf.vertices) > settings.max_point_steps:  # before any of it is done
-        raise TooMuchWork(len(kf.vertices), steps, settings.max_point_steps)
+    check_work(model.timeline, start, times, len(kf.vertices), settings.max_point_steps)
 
     headers = {"X-Times": json.dumps(times)}
     if len(times) == 1:
