@@ -63,6 +63,8 @@ class SequenceRow(Base):
     version: Mapped[int] = mapped_column(Integer, default=1)   # bumps on every change (ETag)
     train_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
     matches: Mapped[list | None] = mapped_column(JSON, nullable=True)  # per pair, once ready
+    # url, events, progress_every, and the last progress step already announced
+    webhook: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
 
 class BlobRow(Base):
@@ -74,6 +76,28 @@ class BlobRow(Base):
     data: Mapped[bytes] = mapped_column(LargeBinary)
     size: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class WebhookDeliveryRow(Base):
+    """One event for one sequence's webhook: written in the transaction of the change it
+    announces (an outbox), so an event exists exactly when its change does."""
+
+    __tablename__ = "webhook_deliveries"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    sequence_id: Mapped[str] = mapped_column(
+        String(32), ForeignKey("sequences.id", ondelete="CASCADE"), index=True)
+    event: Mapped[str] = mapped_column(String(32))
+    url: Mapped[str] = mapped_column(Text)
+    payload: Mapped[str] = mapped_column(Text)          # the exact body that is signed
+    status: Mapped[str] = mapped_column(String(16), default="pending")  # delivered, failed
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    next_attempt_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow, index=True)
+    claimed_until: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    last_status: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    last_error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    delivered_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
 
 
 class WorkerRow(Base):

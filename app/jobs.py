@@ -16,7 +16,8 @@ from datetime import datetime, timedelta
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import sessionmaker
 
-from .db import BlobRow, SequenceRow, WorkerRow, session_factory, utcnow
+from .db import BlobRow, SequenceRow, WebhookDeliveryRow, WorkerRow, session_factory, utcnow
+from .webhooks import emit
 
 
 @dataclass
@@ -88,6 +89,7 @@ class JobStore:
             if res.rowcount != 1:
                 return None
             row = s.get(SequenceRow, sequence_id)
+            emit(s, row, "training", now)
             return Claim(row.id, row.attempts, list(row.times), dict(row.options or {}),
                          len(row.keyframes))
 
@@ -103,8 +105,9 @@ class JobStore:
                         updated_at=now, version=SequenceRow.version + 1))
             if res.rowcount != 1:
                 return True
-            return bool(s.scalar(select(SequenceRow.cancel_requested)
-                                 .where(SequenceRow.id == sequence_id)))
+            row = s.get(SequenceRow, sequence_id)
+            emit(s, row, "progress", now)
+            return bool(row.cancel_requested)
 
     def finish(self, sequence_id: str, worker: str, status: str, error: str | None = None,
                progress: dict | None = None, train_seconds: float | None = None,
@@ -123,7 +126,10 @@ class JobStore:
                             .where(SequenceRow.id == sequence_id, SequenceRow.worker == worker,
                                    SequenceRow.status == "training")
                             .values(**values))
-            return res.rowcount == 1
+            if res.rowcount != 1:
+                return False
+            emit(s, s.get(SequenceRow, sequence_id), status, now)
+            return True
 
     def request_cancel(self, sequence_id: str) -> str | None:
         """Cancel a queued job at once; ask a training one to stop. Returns the new status."""
@@ -134,6 +140,7 @@ class JobStore:
                 return None
             if row.status == "queued":
                 row.status, row.finished_at = "cancelled", now
+                emit(s, row, "cancelled", now)
             elif row.status == "training":
                 row.cancel_requested = True
             row.updated_at, row.version = now, row.version + 1
@@ -142,8 +149,53 @@ class JobStore:
     def delete(self, sequence_id: str) -> bool:
         with self.sessions.begin() as s:
             s.execute(delete(BlobRow).where(BlobRow.sequence_id == sequence_id))
+            s.execute(delete(WebhookDeliveryRow).where(
+                WebhookDeliveryRow.sequence_id == sequence_id))
             res = s.execute(delete(SequenceRow).where(SequenceRow.id == sequence_id))
             return res.rowcount == 1
+
+    # --- webhook deliveries ------------------------------------------------------------------
+    def claim_deliveries(self, limit: int, hold_s: float) -> list[WebhookDeliveryRow]:
+        """Due deliveries, each claimed for ``hold_s`` by one conditional UPDATE, so two
+        senders never post the same attempt; a sender that dies lets the claim lapse."""
+        now = utcnow()
+        due = (WebhookDeliveryRow.status == "pending") & (WebhookDeliveryRow.next_attempt_at <= now) \
+            & (WebhookDeliveryRow.claimed_until.is_(None) | (WebhookDeliveryRow.claimed_until < now))
+        claimed = []
+        with self.sessions.begin() as s:
+            ids = s.scalars(select(WebhookDeliveryRow.id).where(due)
+                            .order_by(WebhookDeliveryRow.next_attempt_at).limit(limit)).all()
+            for did in ids:
+                res = s.execute(update(WebhookDeliveryRow).where(
+                    WebhookDeliveryRow.id == did, due).values(
+                    claimed_until=now + timedelta(seconds=hold_s),
+                    attempts=WebhookDeliveryRow.attempts + 1))
+                if res.rowcount == 1:
+                    claimed.append(s.get(WebhookDeliveryRow, did))
+        return claimed
+
+    def record_attempt(self, delivery_id: str, attempt: int, status_code: int | None,
+                       error: str | None, retry_at: datetime | None) -> None:
+        """Delivered (2xx), to be retried at ``retry_at``, or failed for good (no retry_at)."""
+        now = utcnow()
+        ok = status_code is not None and 200 <= status_code < 300
+        values = dict(last_status=status_code, last_error=error, claimed_until=None)
+        if ok:
+            values.update(status="delivered", delivered_at=now)
+        elif retry_at is None:
+            values.update(status="failed")
+        else:
+            values.update(next_attempt_at=retry_at)
+        with self.sessions.begin() as s:
+            s.execute(update(WebhookDeliveryRow).where(
+                WebhookDeliveryRow.id == delivery_id, WebhookDeliveryRow.attempts == attempt,
+                WebhookDeliveryRow.status == "pending").values(**values))
+
+    def deliveries(self, sequence_id: str) -> list[WebhookDeliveryRow]:
+        with self.sessions() as s:
+            return list(s.scalars(select(WebhookDeliveryRow).where(
+                WebhookDeliveryRow.sequence_id == sequence_id)
+                .order_by(WebhookDeliveryRow.created_at, WebhookDeliveryRow.id)).all())
 
     # --- the reaper ----------------------------------------------------------------------------
     def reap(self, max_attempts: int, requeue_after_s: float, in_broker: int = 0) -> list[str]:
@@ -180,6 +232,8 @@ class JobStore:
                     **values))
                 if res.rowcount == 1 and values["status"] == "queued":
                     requeued.append(sid)
+                elif res.rowcount == 1:
+                    emit(s, s.get(SequenceRow, sid), values["status"], now)
             queued = s.scalar(select(func.count()).select_from(SequenceRow).where(
                 SequenceRow.status == "queued")) or 0
             room = max(0, queued - in_broker)

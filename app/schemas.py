@@ -10,7 +10,7 @@ from pydantic import BaseModel, Field
 
 from core.frames import kind_for
 
-from .db import SequenceRow
+from .db import SequenceRow, WebhookDeliveryRow
 
 
 class KeyframeSummary(BaseModel):
@@ -64,6 +64,7 @@ class SequenceOut(BaseModel):
         description="the keyframes' up axis for viewers: options.up_axis, else the axis "
                     "along which the first keyframe is clearly longest (1.2× the others), "
                     "else y")
+    webhook: dict | None = Field(None, description="url, events and progress_every, as given")
     links: dict[str, str]
 
     @staticmethod
@@ -81,8 +82,11 @@ class SequenceOut(BaseModel):
             matches=row.matches,
             default_kind=row_default_kind(row),
             up_axis=(row.options or {}).get("up_axis") or up_axis_of(row.keyframes[0]),
+            webhook=None if row.webhook is None else
+            {k: v for k, v in row.webhook.items() if k != "progress_sent"},
             links={"self": base, "frame": f"{base}/frame", "model": f"{base}/model",
-                   "cancel": f"{base}/cancel", "deform": f"{base}/deform"})
+                   "cancel": f"{base}/cancel", "deform": f"{base}/deform",
+                   "webhooks": f"{base}/webhooks"})
 
 
 def row_default_kind(row: SequenceRow) -> str:
@@ -102,6 +106,26 @@ def up_axis_of(summary: dict, clearly: float = 1.2) -> str:
     axis = int(np.argmax(extent))
     others = np.delete(extent, axis)
     return "xyz"[axis] if extent[axis] >= clearly * others.max() else "y"
+
+
+class WebhookDeliveryOut(BaseModel):
+    id: str = Field(description="the event's id: the webhook-id header, the same on retries")
+    event: str
+    status: Literal["pending", "delivered", "failed"]
+    attempts: int
+    last_status: int | None = Field(description="the receiver's last HTTP status")
+    last_error: str | None
+    created_at: datetime
+    next_attempt_at: datetime | None = Field(description="while pending")
+    delivered_at: datetime | None
+
+    @staticmethod
+    def of(d: WebhookDeliveryRow) -> "WebhookDeliveryOut":
+        return WebhookDeliveryOut(
+            id=d.id, event=d.event, status=d.status, attempts=d.attempts,
+            last_status=d.last_status, last_error=d.last_error, created_at=_utc(d.created_at),
+            next_attempt_at=_utc(d.next_attempt_at) if d.status == "pending" else None,
+            delivered_at=_utc(d.delivered_at))
 
 
 class SequenceList(BaseModel):

@@ -18,6 +18,8 @@ from core.config import PRESETS, TrainConfig, preset
 from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
                             same_order_correspondence, subsample_correspondence)
 
+from .webhooks import WebhookSpec
+
 MAX_BUDGET_S = 3600.0
 
 
@@ -53,6 +55,8 @@ class Manifest(BaseModel):
                           "(estimated)")
     correspondence_fraction: float | None = Field(None, gt=0, le=1)
     options: SequenceOptions = Field(default_factory=SequenceOptions)
+    webhook: WebhookSpec | None = Field(
+        None, description="events POSTed, signed, to a URL while the sequence trains")
 
     @field_validator("times")
     @classmethod

@@ -54,6 +54,18 @@ class Settings(BaseSettings):
         2.0, description="a ready sequence's row is reused this long by frame requests (a "
                          "delete through another API process is seen within it; 0: never)")
     worker_threads: int | None = None
+    webhook_secret: str | None = Field(
+        None, description="signs every webhook (Standard Webhooks: HMAC-SHA256); a `whsec_` "
+                          "prefix means base64 after it. Without it, webhooks are refused")
+    webhook_hosts: str = Field(
+        "", description="comma-separated hosts webhooks may reach, whatever their addresses; "
+                        "empty: any host whose addresses are all public (never loopback, "
+                        "private, link-local such as the 169.254.169.254 metadata service)")
+    webhook_timeout_s: float = 5.0     # one delivery attempt: connect and answer
+    webhook_retry_for_s: float = 3600.0  # an event is retried this long, then marked failed
+    webhook_backoff_s: float = 1.0     # the first retry's delay; doubled each attempt
+    webhook_max_backoff_s: float = 300.0
+    webhook_poll_s: float = 1.0        # how often the sender looks for due deliveries
 
     def resolved_database_url(self) -> str:
         if self.database_url:
@@ -62,6 +74,10 @@ class Settings(BaseSettings):
 
     def resolved_broker_url(self) -> str:
         return self.broker_url or "filesystem://"
+
+    @property
+    def allowed_webhook_hosts(self) -> frozenset[str]:
+        return frozenset(h.strip().lower() for h in self.webhook_hosts.split(",") if h.strip())
 
     @property
     def broker_folder(self) -> Path:

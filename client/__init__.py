@@ -58,9 +58,14 @@ class Client:
     # ------------------------------------------------------------------ sequences
     def upload(self, keyframes: Iterable[Any], times: Sequence[float] | None = None,
                correspondences: Any = None, correspondence_fraction: float | None = None,
-               options: dict | None = None, idempotency_key: str | None = None) -> dict:
-        """POST /sequences: the keyframes in time order and a manifest; the new sequence."""
+               options: dict | None = None, idempotency_key: str | None = None,
+               webhook: dict | None = None) -> dict:
+        """POST /sequences: the keyframes in time order and a manifest; the new sequence.
+
+        ``webhook``: {"url": ..., "events": [...], "progress_every": 10} (see the README)."""
         manifest: dict[str, Any] = {"options": options or {}}
+        if webhook is not None:
+            manifest["webhook"] = webhook
         if times is not None:
             manifest["times"] = [float(t) for t in times]
         if correspondences is not None:
@@ -102,6 +107,10 @@ class Client:
                 raise TimeoutError(f"sequence {sequence_id} still {body['status']} after "
                                    f"{timeout} s")
             time.sleep(poll_s)
+
+    def webhook_deliveries(self, sequence_id: str) -> list[dict]:
+        """GET /sequences/{id}/webhooks: every event of the sequence's webhook and its fate."""
+        return self._json("GET", f"/sequences/{sequence_id}/webhooks")
 
     def cancel(self, sequence_id: str) -> dict:
         return self._json("POST", f"/sequences/{sequence_id}/cancel")

@@ -48,6 +48,7 @@ def test_upload_arrays_wait_with_progress_and_fetch_every_result(service, sphere
         np.testing.assert_allclose(moved[1] - moved[0], np.tile([0.3, 0, 0], (20, 1)), atol=0.06)
         assert api.animation(sid, fps=4).startswith(b"glTF")
         assert api.model(sid).startswith(b"4DEFORM")
+        assert api.webhook_deliveries(sid) == []        # it asked for none
         assert any(s["id"] == sid for s in api.list(status="ready")["items"])
         api.delete(sid)
         with pytest.raises(ProblemError) as gone:
@@ -60,6 +61,10 @@ def test_problems_raise_with_the_service_s_detail_and_cancel_works(service, sphe
         with pytest.raises(ProblemError) as bad:
             api.upload([sphere.vertices])                    # one keyframe is no sequence
         assert bad.value.status == 422 and "at least 2 keyframes, got 1" in bad.value.detail
+        with pytest.raises(ProblemError) as no_hooks:   # this server has no webhook secret
+            api.upload([sphere.vertices, sphere.vertices + 0.1], correspondences="same_order",
+                       webhook={"url": "https://93.184.216.34/hook"})
+        assert no_hooks.value.status == 422 and "FOURDEFORM_WEBHOOK_SECRET" in no_hooks.value.detail
         with pytest.raises(ValueError, match="expected a path, a mesh or an"):
             api.upload([np.zeros(3), np.zeros(3)])
         seq = api.upload([sphere.vertices, sphere.vertices + 0.1], correspondences="same_order",

@@ -86,9 +86,20 @@ def test_migrations_upgrade_and_downgrade_sqlite(tmp_path):
     svc.migrate()
     url = f"sqlite:///{tmp_path / 'fourdeform.db'}"
     assert {"sequences", "blobs", "workers"} <= set(inspect(create_engine(url)).get_table_names())
+    _assert_schema_is_the_models(url)
     svc.migrate("base", "downgrade")
     assert set(inspect(create_engine(url)).get_table_names()) <= {"alembic_version"}
     svc.migrate()
+
+
+def _assert_schema_is_the_models(url: str) -> None:
+    """What the migrations build is what ``app.db`` declares (alembic's autogenerate diff)."""
+    from alembic.autogenerate import compare_metadata
+    from alembic.migration import MigrationContext
+
+    from app.db import Base
+    with create_engine(url).connect() as conn:
+        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
 
 
 def test_a_sequence_stored_before_a_migration_survives_it_both_ways(tmp_path):
@@ -126,6 +137,7 @@ def test_migrations_upgrade_and_downgrade_postgres(tmp_path):
     svc.migrate()
     engine = create_engine(POSTGRES_URL)
     assert {"sequences", "blobs", "workers"} <= set(inspect(engine).get_table_names())
+    _assert_schema_is_the_models(POSTGRES_URL)
     svc.migrate("base", "downgrade")
     assert "sequences" not in inspect(engine).get_table_names()
     engine.dispose()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import re
+import time
 
 import numpy as np
 import pytest
@@ -14,15 +15,20 @@ import trimesh
 from conftest import needs
 from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, gltf_accessor, npy,
                              sphere_files, unmatchable_clouds, upload, wait_status)
+from webhook_receiver import Receiver
+from app.webhooks import signature
 
 TRAIN = draft_manifest(6)
+HOOKS = {"webhook_secret": "whsec_" + "c2VydmljZSB0ZXN0IHNlY3JldA==",
+         "webhook_hosts": "127.0.0.1", "webhook_backoff_s": 0.2, "webhook_poll_s": 0.2}
 
 
 def _reset_postgres() -> None:
     import psycopg
     with psycopg.connect("host=127.0.0.1 port=5432 user=postgres dbname=test",
                          autocommit=True) as conn:
-        conn.execute("DROP TABLE IF EXISTS blobs, workers, sequences, alembic_version CASCADE")
+        conn.execute("DROP TABLE IF EXISTS webhook_deliveries, blobs, workers, sequences, "
+                     "alembic_version CASCADE")
 
 
 def _reset_redis() -> None:
@@ -33,13 +39,13 @@ def _reset_redis() -> None:
 @pytest.fixture(scope="module", params=["embedded", "postgres+redis"])
 def service(request, tmp_path_factory):
     if request.param == "embedded":
-        svc = Service(tmp_path_factory.mktemp("embedded"), max_point_steps=200_000)
+        svc = Service(tmp_path_factory.mktemp("embedded"), max_point_steps=200_000, **HOOKS)
     else:
         needs("postgres", "redis")
         _reset_postgres()
         _reset_redis()
         svc = Service(tmp_path_factory.mktemp("prod"), POSTGRES_URL, REDIS_URL,
-                      max_point_steps=200_000)
+                      max_point_steps=200_000, **HOOKS)
     svc.start()
     yield svc
     svc.stop()
@@ -77,6 +83,47 @@ def test_training_reports_progress_and_finishes(service, trained):
         np.testing.assert_allclose(first["bounds"], sphere.bounds, atol=1e-6)
         np.testing.assert_allclose(body["keyframes"][1]["bounds"],
                                    sphere.bounds + [[0.3, 0, 0]], atol=1e-6)
+
+
+def test_a_webhook_hears_the_job_signed_and_the_sequence_lists_its_deliveries(service):
+    manifest = json.loads(TRAIN)
+    with Receiver(answers=(503, 200)) as rx, service.client() as c:
+        manifest["webhook"] = {"url": rx.url, "events": ["training", "ready"]}
+        r = upload(c, sphere_files(), json.dumps(manifest))
+        assert r.status_code == 202, r.text
+        sid = r.json()["id"]
+        assert r.json()["webhook"]["url"] == rx.url
+        assert wait_status(c, sid, {"ready", "failed"})["status"] == "ready"
+        deadline = time.time() + 30
+        while time.time() < deadline:
+            rows = c.get(f"/sequences/{sid}/webhooks").json()
+            if len(rows) == 2 and all(d["status"] == "delivered" for d in rows):
+                break
+            time.sleep(0.2)
+        assert [d["event"] for d in rows] == ["training", "ready"], rows
+        assert rows[0]["attempts"] == 2 and rows[0]["status"] == "delivered", rows
+        types = [e["type"] for e in rx.events()]
+        assert types == ["sequence.training", "sequence.training", "sequence.ready"], types
+        for headers, body in rx.received:
+            assert headers["webhook-signature"] == signature(
+                HOOKS["webhook_secret"], headers["webhook-id"],
+                int(headers["webhook-timestamp"]), body)
+
+
+@pytest.mark.parametrize("hook, text", [
+    ({"url": "http://169.254.169.254/latest/meta-data/"}, "not among the allowed hosts"),
+    ({"url": "file:///etc/passwd"}, "must be http"),
+    ({"url": "http://127.0.0.1:9/x", "events": []}, "events"),
+    ({"url": "http://127.0.0.1:9/x", "progress_every": 0}, "progress_every"),
+])
+def test_bad_webhooks_are_refused_up_front(service, hook, text):
+    manifest = json.loads(TRAIN)
+    manifest["webhook"] = hook
+    with service.client() as c:
+        r = upload(c, sphere_files(), json.dumps(manifest))
+    assert r.status_code == 422, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    assert text in r.text
 
 
 def test_polling_with_etag_gets_304(service, trained):

@@ -9,6 +9,7 @@ So the parent keeps a single thread, and this process does the periodic work:
 - reports the worker alive (and how healthy) in the workers table;
 - re-queues jobs whose lease expired and re-sends queued jobs the broker lost, never more
   messages than the broker is short (``JobStore.reap``);
+- sends webhook events (``worker.webhook_sender``, a thread of this process);
 - watches that every job handed to its worker is claimed within ``job_start_timeout_s``. If
   one is not, the pool is stuck: the worker is marked stalled (``/readyz`` says so), and its
   pool processes and the worker itself are killed, for its supervisor to start a new one
@@ -33,6 +34,7 @@ from typing import Callable
 from app.db import utcnow
 from app.jobs import JobStore, job_store
 from app.settings import get_settings
+from worker.webhook_sender import WebhookSender
 
 log = logging.getLogger("fourdeform.reaper")
 
@@ -145,7 +147,9 @@ class Reaper:
 
 def run(worker: str, parent: int) -> int:
     settings = get_settings()
-    reaper = Reaper(job_store(settings.resolved_database_url()), worker, parent)
+    store = job_store(settings.resolved_database_url())
+    reaper = Reaper(store, worker, parent)
+    WebhookSender(store, settings).start()  # a daemon thread: it ends with this process
     fd = 0
     os.set_blocking(fd, False)
     pending = b""

@@ -18,10 +18,11 @@ from core.keyframes import InvalidInput, MAX_KEYFRAMES
 from ..db import STATUSES, BlobRow, SequenceRow
 from ..deps import SettingsDep, StoreDep, etag_matches, row_or_404
 from ..problems import ProblemError, problem_responses
-from ..schemas import SequenceList, SequenceOut
+from ..schemas import SequenceList, SequenceOut, WebhookDeliveryOut
 from ..sequences import (Manifest, blobs_for, build_sequence, keyframe_summary, request_hash,
                          unpack_keyframe, upload_name)
 from ..queue import enqueue_training
+from ..webhooks import UnsafeDestination, WebhookSpec, check_destination
 
 router = APIRouter(prefix="/sequences", tags=["sequences"])
 
@@ -88,6 +89,9 @@ async def create_sequence(
         if prior is not None:
             return _replay(prior, digest, response, settings)
 
+    if man.webhook is not None:
+        await run_in_threadpool(check_webhook, man.webhook, settings)
+
     def parse():
         kfs = [read_keyframe(data, name) for data, name in zip(raw, names)]
         return kfs, build_sequence(kfs, man)
@@ -99,6 +103,7 @@ async def create_sequence(
         row = SequenceRow(times=[float(t) for t in seq.times], options=man.options.model_dump(),
                           keyframes=[keyframe_summary(k, n) for k, n in zip(kfs, names)],
                           progress={"phase": "queued", "percent": 0.0},
+                          webhook=None if man.webhook is None else man.webhook.model_dump(),
                           idempotency_key=idempotency_key, request_hash=digest)
         try:
             with store.sessions.begin() as s:  # rows and blobs at once: all or nothing
@@ -197,6 +202,24 @@ def delete_sequence(sequence_id: str, request: Request, store: StoreDep) -> Resp
     request.app.state.models.drop(lambda k: k[0] == sequence_id)
     request.app.state.frames.drop(lambda k: k[0] == sequence_id)
     return Response(status_code=204)
+
+
+def check_webhook(spec: WebhookSpec, settings) -> None:
+    if not settings.webhook_secret:
+        raise ProblemError(422, "this server sends no webhooks: it has no secret to sign them "
+                                "with (FOURDEFORM_WEBHOOK_SECRET)")
+    try:
+        check_destination(spec.url, settings.allowed_webhook_hosts)
+    except UnsafeDestination as exc:
+        raise ProblemError(422, f"webhook.url: {exc}") from None
+
+
+@router.get("/{sequence_id}/webhooks", response_model=list[WebhookDeliveryOut],
+            responses=problem_responses(401, 404))
+def list_webhook_deliveries(sequence_id: str, store: StoreDep) -> list[WebhookDeliveryOut]:
+    """Every event for this sequence's webhook, oldest first: delivered, pending or failed."""
+    row_or_404(store, sequence_id)
+    return [WebhookDeliveryOut.of(d) for d in store.deliveries(sequence_id)]
 
 
 @router.get("/{sequence_id}/model", responses={
