@@ -4,6 +4,9 @@ x-env: &env
   FOURDEFORM_DATABASE_URL: postgresql+psycopg://fourdeform:fourdeform@postgres:5432/fourdeform
   FOURDEFORM_BROKER_URL: redis://redis:6379/0
   FOURDEFORM_API_KEY: ${FOURDEFORM_API_KEY:-}
+  # Webhooks are refused until a signing secret is set; the worker's reaper sends them.
+  FOURDEFORM_WEBHOOK_SECRET: ${FOURDEFORM_WEBHOOK_SECRET:-}
+  FOURDEFORM_WEBHOOK_HOSTS: ${FOURDEFORM_WEBHOOK_HOSTS:-}
 
 services:
   postgres:
