@@ -159,19 +159,18 @@ class JobStore:
         """Due deliveries, each claimed for ``hold_s`` by one conditional UPDATE, so two
         senders never post the same attempt; a sender that dies lets the claim lapse."""
         now = utcnow()
-        due = (WebhookDeliveryRow.status == "pending") & (WebhookDeliveryRow.next_attempt_at <= now) \
-            & (WebhookDeliveryRow.claimed_until.is_(None) | (WebhookDeliveryRow.claimed_until < now))
+        d = WebhookDeliveryRow
+        due = ((d.status == "pending") & (d.next_attempt_at <= now)
+               & (d.claimed_until.is_(None) | (d.claimed_until < now)))
         claimed = []
         with self.sessions.begin() as s:
-            ids = s.scalars(select(WebhookDeliveryRow.id).where(due)
-                            .order_by(WebhookDeliveryRow.next_attempt_at).limit(limit)).all()
+            ids = s.scalars(select(d.id).where(due).order_by(d.next_attempt_at)
+                            .limit(limit)).all()
             for did in ids:
-                res = s.execute(update(WebhookDeliveryRow).where(
-                    WebhookDeliveryRow.id == did, due).values(
-                    claimed_until=now + timedelta(seconds=hold_s),
-                    attempts=WebhookDeliveryRow.attempts + 1))
+                res = s.execute(update(d).where(d.id == did, due).values(
+                    claimed_until=now + timedelta(seconds=hold_s), attempts=d.attempts + 1))
                 if res.rowcount == 1:
-                    claimed.append(s.get(WebhookDeliveryRow, did))
+                    claimed.append(s.get(d, did))
         return claimed
 
     def record_attempt(self, delivery_id: str, attempt: int, status_code: int | None,
