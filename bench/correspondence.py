@@ -3,6 +3,7 @@
     python -m bench.correspondence --data ../shared/data/human-5k [--cases a01,a04,b,c,d,e]
                                    (also a12, a23, a34: the sequence's other pairs)
                                    [--inputs mesh,pc,scan] [--points 400]
+                                   [--matcher spectral|canonical]
 
 For every pair and input kind it runs the spectral matcher behind
 ``core.correspondence.estimate_correspondence`` (with its reliability gate) and prints a
@@ -25,6 +26,7 @@ import numpy as np
 import potpourri3d as pp3d
 import trimesh
 
+from core.correspondence.canonical import canonical_match
 from core.correspondence.spectral import require_reliable, spectral_match
 from core.keyframes import InvalidInput, Keyframe
 
@@ -127,16 +129,20 @@ def geodesic_errors(case: Case, src_idx: np.ndarray, tgt_idx: np.ndarray,
     return out
 
 
-def run_case(case: Case, n_points: int, seed: int) -> dict:
-    # What estimate_correspondence does for inputs of this size, kept apart so that the
-    # dense map can be scored even where the estimate is refused.
+def run_case(case: Case, n_points: int, seed: int, matcher: str = "spectral") -> dict:
     t0 = time.perf_counter()
-    dense = spectral_match(case.source, case.target, seed=seed)
-    try:
-        require_reliable(dense)
+    if matcher == "canonical":  # experimental, never refuses: scored as it comes
+        dense = canonical_match(case.source, case.target, seed=seed)
         corr = dense.correspondence
-    except InvalidInput:
-        corr = None  # refused as unreliable: scored on the dense map only
+    else:
+        # What estimate_correspondence does for inputs of this size, kept apart so that the
+        # dense map can be scored even where the estimate is refused.
+        dense = spectral_match(case.source, case.target, seed=seed)
+        try:
+            require_reliable(dense)
+            corr = dense.correspondence
+        except InvalidInput:
+            corr = None  # refused as unreliable: scored on the dense map only
     seconds = time.perf_counter() - t0
     mesh = trimesh.Trimesh(case.gt_vertices, case.gt_faces, process=False)
     solver = pp3d.MeshHeatMethodDistanceSolver(case.gt_vertices, case.gt_faces)
@@ -170,8 +176,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--inputs", default="mesh,pc,scan")
     ap.add_argument("--points", type=int, default=400, help="points scored per case")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--matcher", choices=("spectral", "canonical"), default="spectral",
+                    help="canonical: the experimental learned embedding (core.correspondence."
+                         "canonical), which has no refusal gate")
     args = ap.parse_args(argv)
-    print(f"data: {args.data}\n")
+    print(f"data: {args.data}, matcher: {args.matcher}\n")
     print("| pair | input | points | dense geo err/√A | dense ≤5% | kept | kept geo err/√A "
           "| kept ≤5% | kept mean err (cm) | seconds |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -180,7 +189,7 @@ def main(argv: list[str] | None = None) -> None:
             case = load_case(args.data, pair, kind, args.seed)
             if case is None:
                 continue
-            r = run_case(case, args.points, args.seed)
+            r = run_case(case, args.points, args.seed, args.matcher)
             print(f"| {pair} | {kind} | {r['n']} | {r['dense_err']:.4f} "
                   f"| {100 * r['dense_ok']:.1f}% "
                   f"| {r['kept']} | {r['kept_err']:.4f} | {100 * r['kept_ok']:.1f}% "
