@@ -19,6 +19,7 @@ from ..db import STATUSES, BlobRow, SequenceRow
 from ..deps import SettingsDep, StoreDep, etag_matches, row_or_404
 from ..problems import ProblemError, problem_responses
 from ..schemas import SequenceList, SequenceOut, WebhookDeliveryOut
+from ..settings import Settings
 from ..sequences import (Manifest, blobs_for, build_sequence, keyframe_summary, request_hash,
                          unpack_keyframe, upload_name)
 from ..queue import enqueue_training
@@ -204,7 +205,8 @@ def delete_sequence(sequence_id: str, request: Request, store: StoreDep) -> Resp
     return Response(status_code=204)
 
 
-def check_webhook(spec: WebhookSpec, settings) -> None:
+def check_webhook(spec: WebhookSpec, settings: Settings) -> None:
+    """422 unless this server can sign webhooks and may call the URL's host."""
     if not settings.webhook_secret:
         raise ProblemError(422, "this server sends no webhooks: it has no secret to sign them "
                                 "with (FOURDEFORM_WEBHOOK_SECRET)")
