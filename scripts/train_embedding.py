@@ -46,7 +46,7 @@ def training_sample(rng: np.random.Generator, yaw_spread: float = 360.0
     p, c = s.points[pick], s.canonical[pick]
     yaw = np.deg2rad(rng.uniform(-0.5, 0.5) * yaw_spread)
     tilt = rng.normal(scale=np.deg2rad(8), size=2)
-    r = (figures._rot(2, yaw) @ figures._rot(0, tilt[0]) @ figures._rot(1, tilt[1]))
+    r = (figures.rotation(2, yaw) @ figures.rotation(0, tilt[0]) @ figures.rotation(1, tilt[1]))
     p = p @ r.T
     p = (p - p.mean(0)) / (full_extent * rng.uniform(0.9, 1.1))
     p += rng.normal(scale=rng.uniform(0, 0.006), size=p.shape)

@@ -116,7 +116,8 @@ def random_figure(rng: np.random.Generator) -> Figure:
     return Figure(rest, radii, shape)
 
 
-def _rot(axis: int, angle: float) -> np.ndarray:
+def rotation(axis: int, angle: float) -> np.ndarray:
+    """The rotation by ``angle`` (radians) about coordinate axis 0, 1 or 2."""
     c, s = np.cos(angle), np.sin(angle)
     i, j = [(1, 2), (2, 0), (0, 1)][axis]
     r = np.eye(3)
@@ -131,21 +132,21 @@ def random_pose(rng: np.random.Generator, spread: float = 1.0) -> dict[str, np.n
     d = np.deg2rad
     u = lambda lo, hi: spread * rng.uniform(d(lo), d(hi))  # noqa: E731
     pose: dict[str, np.ndarray] = {
-        "pelvis": _rot(2, u(-20, 20)) @ _rot(0, u(-10, 25)),
-        "abdomen": _rot(2, u(-20, 20)) @ _rot(1, u(-12, 12)) @ _rot(0, u(-10, 30)),
-        "chest": _rot(2, u(-15, 15)) @ _rot(1, u(-8, 8)) @ _rot(0, u(-5, 15)),
-        "neck": _rot(2, u(-40, 40)) @ _rot(1, u(-15, 15)) @ _rot(0, u(-15, 30)),
+        "pelvis": rotation(2, u(-20, 20)) @ rotation(0, u(-10, 25)),
+        "abdomen": rotation(2, u(-20, 20)) @ rotation(1, u(-12, 12)) @ rotation(0, u(-10, 30)),
+        "chest": rotation(2, u(-15, 15)) @ rotation(1, u(-8, 8)) @ rotation(0, u(-5, 15)),
+        "neck": rotation(2, u(-40, 40)) @ rotation(1, u(-15, 15)) @ rotation(0, u(-15, 30)),
     }
     for side, s in (("l", 1.0), ("r", -1.0)):
-        pose[f"{side}_hip"] = (_rot(2, s * u(-30, 30)) @ _rot(1, -s * u(-10, 45))
-                               @ _rot(0, u(-25, 110)))
-        pose[f"{side}_knee"] = _rot(0, -u(0, 130))
-        pose[f"{side}_ankle"] = _rot(0, u(-25, 30))
-        pose[f"{side}_clavicle"] = _rot(1, -s * u(-10, 20))
-        pose[f"{side}_shoulder"] = (_rot(2, s * u(-50, 50)) @ _rot(1, -s * u(0, 150))
-                                    @ _rot(0, u(-45, 130)))
-        pose[f"{side}_elbow"] = _rot(2, s * u(-40, 40)) @ _rot(0, u(0, 140))
-        pose[f"{side}_wrist"] = _rot(0, u(-40, 40)) @ _rot(1, u(-30, 30))
+        pose[f"{side}_hip"] = (rotation(2, s * u(-30, 30)) @ rotation(1, -s * u(-10, 45))
+                               @ rotation(0, u(-25, 110)))
+        pose[f"{side}_knee"] = rotation(0, -u(0, 130))
+        pose[f"{side}_ankle"] = rotation(0, u(-25, 30))
+        pose[f"{side}_clavicle"] = rotation(1, -s * u(-10, 20))
+        pose[f"{side}_shoulder"] = (rotation(2, s * u(-50, 50)) @ rotation(1, -s * u(0, 150))
+                                    @ rotation(0, u(-45, 130)))
+        pose[f"{side}_elbow"] = rotation(2, s * u(-40, 40)) @ rotation(0, u(0, 140))
+        pose[f"{side}_wrist"] = rotation(0, u(-40, 40)) @ rotation(1, u(-30, 30))
     return pose
 
 
@@ -288,10 +289,10 @@ def add_object(sample: Sample, rng: np.random.Generator, n: int) -> Sample:
     p[np.arange(n), face] = sign * 0.5 * size[face]
     normal = np.zeros((n, 3))
     normal[np.arange(n), face] = sign
-    r = _rot(2, rng.uniform(0, 2 * np.pi))
+    r = rotation(2, rng.uniform(0, 2 * np.pi))
     box = p @ r.T + centre
-    # Drop the figure's points inside the box and the box's points inside the figure's hull
-    # are left: a held object overlaps the hands, as in a real capture.
+    # The figure's points inside the box are dropped; the box's points inside the figure are
+    # kept (a simplification: hidden parts of the box are not removed).
     local = (sample.points - centre) @ r
     outside = np.any(np.abs(local) > 0.5 * size, axis=1)
     return Sample(np.concatenate([sample.points[outside], box]),
