@@ -105,9 +105,11 @@ class JobStore:
                         updated_at=now, version=SequenceRow.version + 1))
             if res.rowcount != 1:
                 return True
-            row = s.get(SequenceRow, sequence_id)
-            emit(s, row, "progress", now)
-            return bool(row.cancel_requested)
+            cancel, hook = s.execute(select(SequenceRow.cancel_requested, SequenceRow.webhook)
+                                     .where(SequenceRow.id == sequence_id)).one()
+            if hook:  # the whole row only for a sequence that has a webhook
+                emit(s, s.get(SequenceRow, sequence_id), "progress", now)
+            return bool(cancel)
 
     def finish(self, sequence_id: str, worker: str, status: str, error: str | None = None,
                progress: dict | None = None, train_seconds: float | None = None,
@@ -174,12 +176,11 @@ class JobStore:
         return claimed
 
     def record_attempt(self, delivery_id: str, attempt: int, status_code: int | None,
-                       error: str | None, retry_at: datetime | None) -> None:
-        """Delivered (2xx), to be retried at ``retry_at``, or failed for good (no retry_at)."""
+                       error: str | None, delivered: bool, retry_at: datetime | None) -> None:
+        """Delivered, to be retried at ``retry_at``, or failed for good (no retry_at)."""
         now = utcnow()
-        ok = status_code is not None and 200 <= status_code < 300
         values = dict(last_status=status_code, last_error=error, claimed_until=None)
-        if ok:
+        if delivered:
             values.update(status="delivered", delivered_at=now)
         elif retry_at is None:
             values.update(status="failed")

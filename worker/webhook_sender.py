@@ -21,7 +21,8 @@ import time
 import urllib.error
 import urllib.request
 from concurrent.futures import ThreadPoolExecutor
-from datetime import timedelta
+from dataclasses import dataclass
+from datetime import datetime, timedelta
 
 from app.db import WebhookDeliveryRow, utcnow
 from app.jobs import JobStore
@@ -39,14 +40,28 @@ class _NoRedirect(urllib.request.HTTPRedirectHandler):
 _OPENER = urllib.request.build_opener(_NoRedirect)
 
 
-def post(delivery: WebhookDeliveryRow, settings: Settings) -> tuple[int | None, str | None]:
-    """One attempt: (HTTP status, None) on an answer, (None or status, error text) otherwise."""
+@dataclass(frozen=True)
+class Outcome:
+    """One attempt's result: the receiver's HTTP status if it answered, and what went wrong."""
+
+    status: int | None
+    error: str | None
+    retry: bool = True       # False: refused before sending, trying again cannot help
+
+    @property
+    def delivered(self) -> bool:
+        return self.status is not None and 200 <= self.status < 300
+
+
+def post(delivery: WebhookDeliveryRow, settings: Settings) -> Outcome:
+    """One attempt at one delivery."""
     try:
         check_destination(delivery.url, settings.allowed_webhook_hosts)
     except UnsafeDestination as exc:
-        return None, f"refused: {exc}"
+        return Outcome(None, f"refused: {exc}", retry=False)
     if not settings.webhook_secret:
-        return None, "refused: the server has no FOURDEFORM_WEBHOOK_SECRET to sign with"
+        return Outcome(None, "refused: the server has no FOURDEFORM_WEBHOOK_SECRET to sign "
+                             "with", retry=False)
     headers = signed_headers(settings.webhook_secret, delivery.id, int(time.time()),
                              delivery.payload)
     headers["user-agent"] = "fourdeform-webhooks/1"
@@ -54,15 +69,16 @@ def post(delivery: WebhookDeliveryRow, settings: Settings) -> tuple[int | None, 
                                  headers=headers)
     try:
         with _OPENER.open(req, timeout=settings.webhook_timeout_s) as resp:
-            return resp.status, None
+            return Outcome(resp.status, None)
     except urllib.error.HTTPError as exc:
-        return exc.code, f"HTTP {exc.code}"
+        return Outcome(exc.code, f"HTTP {exc.code}")
     except (urllib.error.URLError, OSError, ValueError) as exc:
         reason = getattr(exc, "reason", exc)
-        return None, f"{type(reason).__name__}: {reason}"[:500]
+        return Outcome(None, f"{type(reason).__name__}: {reason}"[:500])
 
 
-def retry_time(delivery: WebhookDeliveryRow, settings: Settings, rng: random.Random):
+def retry_time(delivery: WebhookDeliveryRow, settings: Settings,
+               rng: random.Random) -> datetime | None:
     """When to try again, or None once the event is older than ``webhook_retry_for_s``."""
     delay = min(settings.webhook_max_backoff_s,
                 settings.webhook_backoff_s * 2 ** max(0, delivery.attempts - 1))
@@ -78,13 +94,11 @@ def deliver_due(store: JobStore, settings: Settings, pool: ThreadPoolExecutor,
     batch = store.claim_deliveries(limit, hold_s=settings.webhook_timeout_s + 30)
 
     def attempt(d: WebhookDeliveryRow) -> None:
-        code, error = post(d, settings)
-        ok = code is not None and 200 <= code < 300
-        final = error is not None and error.startswith("refused:")
-        retry_at = None if ok or final else retry_time(d, settings, rng)
-        store.record_attempt(d.id, d.attempts, code, error, retry_at)
-        if not ok:
-            log.info("webhook %s (%s) attempt %d: %s%s", d.id, d.event, d.attempts, error,
+        out = post(d, settings)
+        retry_at = retry_time(d, settings, rng) if out.retry and not out.delivered else None
+        store.record_attempt(d.id, d.attempts, out.status, out.error, out.delivered, retry_at)
+        if not out.delivered:
+            log.info("webhook %s (%s) attempt %d: %s%s", d.id, d.event, d.attempts, out.error,
                      "" if retry_at else "; giving up")
 
     # One sequence's events go out one after another, oldest first; sequences in parallel.
