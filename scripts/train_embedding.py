@@ -27,7 +27,10 @@ from core.correspondence import figures  # noqa: E402
 from core.correspondence.embedding import CHUNK, WEIGHTS, EmbeddingNet, sha256  # noqa: E402
 
 
-def training_sample(rng: np.random.Generator, yaw_spread: float = 360.0
+YAW_SPREAD = 50.0  # degrees; the matcher tries 8 turns 45° apart
+
+
+def training_sample(rng: np.random.Generator, yaw_spread: float = YAW_SPREAD
                     ) -> tuple[np.ndarray, np.ndarray]:
     """One network-frame cloud of CHUNK points and its canonical positions."""
     fig = figures.random_figure(rng)
@@ -59,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batch", type=int, default=6)
     ap.add_argument("--width", type=int, default=48)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--yaw-spread", type=float, default=50.0,
+    ap.add_argument("--yaw-spread", type=float, default=YAW_SPREAD,
                     help="degrees of random turn about the up axis (the matcher tries 8 turns)")
     ap.add_argument("--out", type=Path, default=WEIGHTS)
     ap.add_argument("--init", type=Path, default=None,

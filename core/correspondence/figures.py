@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, cKDTree
 
 # name: (parent joint, rest position). The root joint has no parent.
 JOINTS: dict[str, tuple[str | None, tuple[float, float, float]]] = {
@@ -176,7 +177,7 @@ def _bone_frame(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 
 
 def _capsule_points(n: int, rng: np.random.Generator, length: float, r0: float, r1: float,
-                    sx: float, sy: float) -> tuple[np.ndarray, np.ndarray]:
+                    sx: float, sy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """n points on one capsule in its local frame (x, y across, z along), and local labels.
 
     Labels are (u along the bone in [-r0/len, 1 + r1/len] with caps beyond 0 and 1, the angle
@@ -253,7 +254,7 @@ def _draw(figure: Figure, pose: dict[str, np.ndarray], n_drawn: int,
         length = float(np.linalg.norm(figure.rest[ib] - figure.rest[ia]))
         (r0, r1), (sx, sy) = figure.radii[b], figure.shape[b]
         per_bone.append((ia, ib, frame, length, r0, r1, sx, sy))
-    areas = np.array([2 * np.pi * L * 0.5 * (r0 + r1) * 0.5 * (sx + sy) + 2 * np.pi * (r0 ** 2 + r1 ** 2)
+    areas = np.array([np.pi * L * (r0 + r1) * 0.5 * (sx + sy) + 2 * np.pi * (r0 ** 2 + r1 ** 2)
                       for (_, _, _, L, r0, r1, sx, sy) in per_bone])
     counts = rng.multinomial(n_drawn, areas / areas.sum())
     pts, nrms, canon = [], [], []
@@ -316,8 +317,6 @@ def plane_cut(sample: Sample, rng: np.random.Generator) -> Sample:
 
 def depth_view(sample: Sample, rng: np.random.Generator) -> Sample:
     """What one depth camera sees: points facing it and not hidden (hidden point removal)."""
-    from scipy.spatial import ConvexHull
-
     centre = sample.points.mean(0)
     extent = np.linalg.norm(sample.points.max(0) - sample.points.min(0))
     az, el = rng.uniform(0, 2 * np.pi), rng.uniform(-0.2, 0.5)
@@ -334,7 +333,6 @@ def depth_view(sample: Sample, rng: np.random.Generator) -> Sample:
     visible[hull.vertices[hull.vertices < len(q)]] = True
     # Hidden point removal alone is sparse on a random sample: widen it to neighbours that
     # face the camera.
-    from scipy.spatial import cKDTree
     tree = cKDTree(sample.points[visible])
     d, _ = tree.query(sample.points)
     spacing = np.median(cKDTree(sample.points).query(sample.points, 2)[0][:, 1])
