@@ -13,15 +13,18 @@ from .problems import ProblemError
 from .settings import Settings
 
 
-def get_settings_dep(request: Request) -> Settings:
+# The dependencies every request runs are async although they never await: FastAPI runs a
+# plain ``def`` dependency in its thread pool, and three thread hops were most of the cost of
+# a cached frame (bench.load).
+async def get_settings_dep(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_store(request: Request) -> JobStore:
+async def get_store(request: Request) -> JobStore:
     return request.app.state.store
 
 
-def require_api_key(request: Request,
+async def require_api_key(request: Request,
                     x_api_key: Annotated[str | None, Header()] = None) -> None:
     expected = request.app.state.settings.api_key
     if expected and not (x_api_key and hmac.compare_digest(x_api_key, expected)):
