@@ -11,6 +11,7 @@ import pytest
 
 from conftest import chromium
 from service_harness import Service, sphere_files
+from webhook_receiver import Receiver
 
 CHROMIUM = chromium()
 pytestmark = pytest.mark.needs("chromium")
@@ -21,8 +22,12 @@ def test_upload_watch_and_view(tmp_path):
 
     for name, data in sphere_files(shift=0.3, subdivisions=3):
         (tmp_path / name).write_bytes(data)
-    # With an API key, as in production: every call the page makes must carry it.
-    svc = Service(tmp_path / "data", api_key="k3y")
+    # With an API key, as in production: every call the page makes must carry it. The
+    # webhook's receiver fails its first answer, so the page shows a retried delivery.
+    rx = Receiver(answers=(500, 204))
+    svc = Service(tmp_path / "data", api_key="k3y",
+                  webhook_secret="whsec_" + base64.b64encode(b"dashboard test").decode(),
+                  webhook_hosts="127.0.0.1", webhook_backoff_s=0.2, webhook_poll_s=0.2)
     svc.start()
     try:
         with sync_playwright() as pw:
@@ -39,6 +44,7 @@ def test_upload_watch_and_view(tmp_path):
             page.set_input_files("#files", [str(tmp_path / "k0.ply"), str(tmp_path / "k1.ply")])
             page.select_option("#preset", "draft")
             page.fill("#budget", "10")
+            page.fill("#webhook", rx.url)
             page.click("#submit")
             page.wait_for_url("**/#/seq/*", timeout=30_000)
             # Progress moves: the bar widens while training.
@@ -51,6 +57,15 @@ def test_upload_watch_and_view(tmp_path):
             # The sequence's defaults: meshes trained with matches are shown advected.
             assert page.input_value("#kind") == "advected"
             assert page.input_value("#up") == "y"
+            # The webhook's deliveries: "ready" told, after one refused attempt somewhere.
+            page.wait_for_function(
+                """() => [...document.querySelectorAll('#webhooks tbody tr')].some((tr) =>
+                       tr.cells[0].textContent === 'ready' && tr.cells[1].textContent === 'delivered')""",
+                timeout=30_000)
+            rows = page.eval_on_selector_all(
+                "#webhooks tbody tr", "rs => rs.map((r) => [...r.cells].map((c) => c.textContent))")
+            assert page.text_content("#webhook-url") == rx.url
+            assert any(r[2] == "2" and r[3] == "HTTP 204" for r in rows), rows
             with page.expect_download(timeout=30_000) as download:
                 page.click("#job-model")
             model_bytes = open(download.value.path(), "rb").read()
@@ -89,3 +104,4 @@ def test_upload_watch_and_view(tmp_path):
         assert shape > 0.01, f"only {shape:.2%} of the canvas differs from the background"
     finally:
         svc.stop()
+        rx.close()

@@ -48,6 +48,7 @@ function show(id) {
 function route() {
   clearTimeout(timer);
   viewer.stop();
+  webhooks.stop();
   const hash = location.hash || "#/";
   const m = hash.match(/^#\/seq\/([0-9a-f]+)/);
   if (m) { show("view-job"); openJob(m[1]); }
@@ -145,6 +146,7 @@ $("#upload-form").addEventListener("submit", async (e) => {
   if ($("#corr").value !== "estimate") manifest.correspondences = $("#corr").value;
   if ($("#fraction").value) manifest.correspondence_fraction = Number($("#fraction").value);
   if ($("#budget").value) manifest.options.budget_s = Number($("#budget").value);
+  if ($("#webhook").value.trim()) manifest.webhook = { url: $("#webhook").value.trim() };
   const form = new FormData();
   for (const f of chosen) form.append("keyframes", f, f.name);
   form.append("manifest", JSON.stringify(manifest));
@@ -233,6 +235,7 @@ function renderJob(s) {
   }
   if (unmatched) $("#kind").value = "mesh";
   drawCurve(p.curve || []);
+  webhooks.watch(s);
   const tbody = $("#keyframes tbody");
   tbody.replaceChildren(...s.keyframes.map((k, i) => {
     const tr = document.createElement("tr");
@@ -242,6 +245,45 @@ function renderJob(s) {
   if (s.status === "ready" && first) viewer.open(s);
   else if (first && s.status !== "ready") viewer.preview(s);
 }
+
+// The webhook's deliveries, polled on their own clock: a "ready" event can still be
+// retrying after the job itself has stopped changing.
+const webhooks = (() => {
+  let timer = null, id = null, done = false;
+
+  function watch(s) {
+    $("#webhook-panel").hidden = !s.webhook;
+    if (!s.webhook) { clearTimeout(timer); id = null; return; }
+    $("#webhook-url").textContent = s.webhook.url;
+    done = ["ready", "failed", "cancelled"].includes(s.status);
+    if (id !== s.id) { id = s.id; poll(); }
+  }
+
+  async function poll() {
+    clearTimeout(timer);
+    const mine = id;
+    let pending = true;
+    try {
+      const { body, changed } = await getJSON(`/sequences/${mine}/webhooks`);
+      if (mine !== id) return;
+      if (changed) render(body);
+      pending = body.some((d) => d.status === "pending");
+    } catch (e) { $("#webhook-url").textContent = e.message; }
+    if (mine === id && !$("#view-job").hidden && (pending || !done)) timer = setTimeout(poll, POLL_MS);
+  }
+
+  function render(deliveries) {
+    $("#webhooks tbody").replaceChildren(...deliveries.map((d) => {
+      const tr = document.createElement("tr");
+      const answer = d.last_status != null ? `HTTP ${d.last_status}` : (d.last_error || "–");
+      tr.innerHTML = `<td>${escapeHtml(d.event)}</td><td><span class="badge ${d.status}">${d.status}</span></td>` +
+        `<td>${d.attempts}</td><td>${escapeHtml(answer)}</td>`;
+      return tr;
+    }));
+  }
+
+  return { watch, stop: () => { clearTimeout(timer); id = null; } };
+})();
 
 function drawCurve(curve) {
   const svg = $("#loss-curve");
