@@ -47,16 +47,19 @@ class UnsafeDestination(ValueError):
     pass
 
 
-def check_destination(url: str, allowed_hosts: frozenset[str]) -> None:
+def check_destination(url: str, allowed_hosts: frozenset[str]) -> list[str]:
     """Refuse a URL the service must not call: not http(s), or (unless its host is allowed by
     name) resolving to any address that is not public, e.g. 127.0.0.1, 10.0.0.0/8 or the
-    169.254.169.254 cloud metadata service."""
+    169.254.169.254 cloud metadata service.
+
+    Returns the vetted addresses, for the caller to connect to (not the name again, which
+    may resolve elsewhere by then); none for a host allowed by name."""
     parts = urlsplit(url)
     if parts.scheme not in ("http", "https") or not parts.hostname:
         raise UnsafeDestination(f"a webhook URL must be http(s)://host/..., got {url!r}")
     host = parts.hostname.lower()
     if host in allowed_hosts:
-        return
+        return []
     if allowed_hosts:
         raise UnsafeDestination(f"webhook host {host!r} is not among the allowed hosts "
                                 f"(FOURDEFORM_WEBHOOK_HOSTS)")
@@ -65,12 +68,15 @@ def check_destination(url: str, allowed_hosts: frozenset[str]) -> None:
                                    proto=socket.IPPROTO_TCP)
     except (socket.gaierror, UnicodeError) as exc:
         raise UnsafeDestination(f"webhook host {host!r} does not resolve ({exc})") from None
+    addresses = []
     for info in infos:
         addr = ipaddress.ip_address(info[4][0].split("%")[0])
         if not addr.is_global:
             raise UnsafeDestination(
                 f"webhook host {host!r} resolves to {addr}, which is not a public address; "
                 f"a server operator can allow it by name in FOURDEFORM_WEBHOOK_HOSTS")
+        addresses.append(str(addr))
+    return addresses
 
 
 def secret_bytes(secret: str) -> bytes:

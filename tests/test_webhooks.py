@@ -6,7 +6,12 @@ import base64
 import hmac
 import json
 import random
+import shutil
+import ssl
+import subprocess
 import time
+import urllib.error
+import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -17,6 +22,7 @@ from app.settings import Settings
 from app.webhooks import UnsafeDestination, check_destination, signature
 from service_harness import free_port
 from webhook_receiver import Receiver
+from worker import pinned_http
 from worker.webhook_sender import deliver_due
 
 SECRET = "whsec_" + base64.b64encode(b"a test secret of some length").decode()
@@ -39,10 +45,45 @@ def test_private_link_local_and_odd_destinations_are_refused_by_default(url):
 
 
 def test_a_public_address_passes_and_an_allow_list_is_exact():
-    check_destination("https://93.184.216.34/hook", frozenset())
-    check_destination("http://127.0.0.1:9/hook", frozenset({"127.0.0.1"}))
+    # The vetted addresses come back: the sender connects to them, not to the name again.
+    assert check_destination("https://93.184.216.34/hook", frozenset()) == ["93.184.216.34"]
+    assert check_destination("http://127.0.0.1:9/hook", frozenset({"127.0.0.1"})) == []
     with pytest.raises(UnsafeDestination, match="not among the allowed"):
         check_destination("https://93.184.216.34/hook", frozenset({"127.0.0.1"}))
+
+
+def test_the_connection_goes_to_the_vetted_address_and_keeps_the_name():
+    # rebind.invalid resolves nowhere: the request can only reach the receiver through the
+    # address it was pinned to, and the receiver still sees the name (DNS rebinding closed).
+    with Receiver() as rx:
+        url = rx.url.replace("127.0.0.1", "rebind.invalid")
+        req = urllib.request.Request(url, data=b"{}", method="POST")
+        with pinned_http.opener("127.0.0.1").open(req, timeout=5) as resp:
+            assert resp.status == 200
+        assert rx.received[0][0]["host"] == f"rebind.invalid:{rx.port}"
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
+def test_tls_to_a_pinned_address_checks_the_certificate_against_the_name(tmp_path):
+    # A certificate for rebind.invalid only: the handshake succeeds only if SNI and the
+    # hostname check use the name, though the socket goes to 127.0.0.1.
+    key, cert = tmp_path / "key.pem", tmp_path / "cert.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1",
+                    "-subj", "/CN=rebind.invalid", "-addext", "subjectAltName=DNS:rebind.invalid",
+                    "-keyout", str(key), "-out", str(cert)], check=True, capture_output=True)
+    server_ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    server_ctx.load_cert_chain(cert, key)
+    client_ctx = ssl.create_default_context(cafile=str(cert))
+    with Receiver(tls=server_ctx) as rx:
+        url = f"https://rebind.invalid:{rx.port}/hook"
+        req = urllib.request.Request(url, data=b"{}", method="POST")
+        with pinned_http.opener("127.0.0.1", context=client_ctx).open(req, timeout=5) as resp:
+            assert resp.status == 200
+        # Asked for by address, the same certificate is refused: the check is a real one.
+        with pytest.raises(urllib.error.URLError, match="certificate"):
+            pinned_http.opener("127.0.0.1", context=client_ctx).open(
+                urllib.request.Request(f"https://127.0.0.1:{rx.port}/hook", data=b"{}"),
+                timeout=5)
 
 
 @pytest.fixture

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import ssl
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -10,9 +11,11 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 class Receiver:
     """POSTs are recorded (headers, body); ``answers`` are the status codes to give in turn
-    (the last one repeats); ``hang_s`` makes every answer wait that long first."""
+    (the last one repeats); ``hang_s`` makes every answer wait that long first; ``tls`` (a
+    server context) makes it answer HTTPS."""
 
-    def __init__(self, port: int = 0, answers: tuple[int, ...] = (200,), hang_s: float = 0.0):
+    def __init__(self, port: int = 0, answers: tuple[int, ...] = (200,), hang_s: float = 0.0,
+                 tls: ssl.SSLContext | None = None):
         self.answers, self.hang_s = list(answers), hang_s
         self.received: list[tuple[dict[str, str], str]] = []
         self._lock = threading.Lock()
@@ -40,6 +43,8 @@ class Receiver:
 
         self.server = ThreadingHTTPServer(("127.0.0.1", port), Handler)
         self.server.daemon_threads = True
+        if tls is not None:
+            self.server.socket = tls.wrap_socket(self.server.socket, server_side=True)
         self.port = self.server.server_address[1]
         self.url = f"http://127.0.0.1:{self.port}/hook"
         threading.Thread(target=self.server.serve_forever, daemon=True).start()

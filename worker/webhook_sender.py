@@ -9,7 +9,9 @@ out in the order they happened (a retried one may arrive after a later one: rece
 by the payload's ``timestamp``). A failed attempt (connection refused, a
 timeout, any answer but 2xx) is retried after ``webhook_backoff_s`` × 2^(attempt − 1) (capped,
 ±20% jitter) until ``webhook_retry_for_s`` after the event; then the delivery is marked failed.
-The destination is checked again before every attempt (a host may start resolving elsewhere).
+The destination is checked again before every attempt (a host may start resolving elsewhere),
+and the attempt connects to the address just checked (``pinned_http``), unless the operator
+routes webhooks through a proxy (``HTTP(S)_PROXY``), which then resolves the name itself.
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ from app.db import WebhookDeliveryRow, utcnow
 from app.jobs import JobStore
 from app.settings import Settings
 from app.webhooks import UnsafeDestination, check_destination, signed_headers
+
+from . import pinned_http
 
 log = logging.getLogger("fourdeform.webhooks")
 
@@ -56,7 +60,7 @@ class Outcome:
 def post(delivery: WebhookDeliveryRow, settings: Settings) -> Outcome:
     """One attempt at one delivery."""
     try:
-        check_destination(delivery.url, settings.allowed_webhook_hosts)
+        addresses = check_destination(delivery.url, settings.allowed_webhook_hosts)
     except UnsafeDestination as exc:
         return Outcome(None, f"refused: {exc}", retry=False)
     if not settings.webhook_secret:
@@ -67,8 +71,12 @@ def post(delivery: WebhookDeliveryRow, settings: Settings) -> Outcome:
     headers["user-agent"] = "fourdeform-webhooks/1"
     req = urllib.request.Request(delivery.url, data=delivery.payload.encode(), method="POST",
                                  headers=headers)
+    proxied = urllib.request.getproxies().get(req.type) and \
+        not urllib.request.proxy_bypass(req.host)
+    opener = pinned_http.opener(addresses[0], _NoRedirect) if addresses and not proxied \
+        else _OPENER
     try:
-        with _OPENER.open(req, timeout=settings.webhook_timeout_s) as resp:
+        with opener.open(req, timeout=settings.webhook_timeout_s) as resp:
             return Outcome(resp.status, None)
     except urllib.error.HTTPError as exc:
         return Outcome(exc.code, f"HTTP {exc.code}")
