@@ -9,8 +9,10 @@ For every pair and input kind it runs the spectral matcher behind
 ``core.correspondence.estimate_correspondence`` (with its reliability gate) and prints a
 markdown table: mean geodesic error / √area and the share of points within 5% of the
 target's diameter, both for the dense map (every source point) and for the matches the
-estimator kept (and their mean geodesic error in cm), plus the number kept (or "refused" when too few pass its checks to be
-trusted) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
+estimator kept (and their mean geodesic error in cm), plus the number kept (or "refused" when
+too few pass its checks to be trusted), the map's agreement with the learned embedding's own
+map (pairs that are not two meshes; below ``SpectralOptions.min_agreement`` the pair is
+refused) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
 ground-truth target mesh; a point-cloud or scan point stands for the mesh vertex its
 ground-truth triangle weights most.
 """
@@ -164,8 +166,10 @@ def run_case(case: Case, n_points: int, seed: int, matcher: str = "spectral") ->
         k_err, k_ok, k_cm, kept = float("nan"), float("nan"), float("nan"), "refused"
     else:
         (k_err, k_ok, k_cm), kept = score(corr.source, corr.target), str(len(corr))
+    agreement = getattr(dense, "agreement", None)
     return {"dense_err": d_err, "dense_ok": d_ok, "kept_err": k_err, "kept_ok": k_ok,
-            "kept_cm": k_cm, "kept": kept, "n": len(case.source.vertices), "seconds": seconds}
+            "kept_cm": k_cm, "kept": kept, "n": len(case.source.vertices), "seconds": seconds,
+            "agreement": "—" if agreement is None else f"{agreement:.2f}"}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -182,8 +186,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     print(f"data: {args.data}, matcher: {args.matcher}\n")
     print("| pair | input | points | dense geo err/√A | dense ≤5% | kept | kept geo err/√A "
-          "| kept ≤5% | kept mean err (cm) | seconds |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| kept ≤5% | kept mean err (cm) | agreement | seconds |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for kind in args.inputs.split(","):
         for pair in args.cases.split(","):
             case = load_case(args.data, pair, kind, args.seed)
@@ -193,7 +197,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"| {pair} | {kind} | {r['n']} | {r['dense_err']:.4f} "
                   f"| {100 * r['dense_ok']:.1f}% "
                   f"| {r['kept']} | {r['kept_err']:.4f} | {100 * r['kept_ok']:.1f}% "
-                  f"| {r['kept_cm']:.2f} | {r['seconds']:.1f} |", flush=True)
+                  f"| {r['kept_cm']:.2f} | {r['agreement']} | {r['seconds']:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

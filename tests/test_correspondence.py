@@ -196,7 +196,7 @@ def test_a_pair_without_trustworthy_matches_is_trained_without_them_and_says_why
     given = Sequence(_unmatchable_pair(), correspondences=[None]).validated()
     resolved, reasons = resolve_correspondences(given)
     assert len(resolved.correspondences[0]) == 0
-    assert re.search(r"only \d+ of 642 passed the consistency checks", reasons[0])
+    assert re.search(r"only \d+ of 642 matches passed the consistency checks", reasons[0])
     (summary,) = match_summary(given, resolved, reasons)
     assert (summary.origin, summary.count, summary.reason) == ("none", 0, reasons[0])
 

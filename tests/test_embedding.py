@@ -8,11 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 from scipy.spatial import cKDTree
 
-from core.correspondence import figures
+from core.correspondence import UnreliableMatches, estimate_correspondence, figures
 from core.correspondence.canonical import canonical_match
 from core.correspondence.embedding import WEIGHTS, embed, load_network
+from core.correspondence.spectral import require_reliable, spectral_match
 from core.keyframes import Keyframe
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,3 +99,66 @@ def test_two_poses_of_a_figure_are_matched_through_canonical_positions():
     # Measured with the shipped weights: 98.4% right, 98.5% of the 3,834 kept.
     assert right.mean() > 0.9 and kept.mean() > 0.9
     assert len(m.correspondence) > 0.5 * len(a.points)
+
+
+def _posed_pair(seed: int, n: int = 4000, spread: float = 0.6):
+    rng = np.random.default_rng(seed)
+    fig = figures.random_figure(rng)
+    a = figures.sample_surface(fig, figures.random_pose(rng, spread=spread), n, rng)
+    b = figures.sample_surface(fig, figures.random_pose(rng, spread=spread), n, rng)
+    turn = figures.rotation(2, rng.uniform(0, 2 * np.pi))  # one capture, turned any way
+    return a, b, turn
+
+
+def _right(a, b, corr) -> np.ndarray:
+    return np.linalg.norm(a.canonical[corr.source] - b.canonical[corr.target], axis=1) < 0.05
+
+
+def test_the_default_estimator_matches_two_bare_clouds_of_a_posed_figure():
+    # The path a client who uploads two bare clouds gets: spectral matching with the
+    # embedding beside the WKS, and its agreement gate.
+    a, b, turn = _posed_pair(2024)
+    corr = estimate_correspondence(Keyframe(a.points @ turn.T), Keyframe(b.points @ turn.T))
+    right = _right(a, b, corr)
+    assert len(corr) > 0.15 * len(a.points), len(corr)
+    assert right.mean() > 0.85, right.mean()
+
+
+def test_plane_cut_copies_are_matched_on_their_overlap_or_refused_never_wrong():
+    # Partial shapes are the embedding's weak side (scripts/calibrate_agreement.py: the cut
+    # pairs are the least right): what the gate must guarantee is that those it lets through
+    # are right. Measured: agreement 0.45 / 0.18 / 0.17 (54.9 / 47.4 / 36.6% right, refused)
+    # and 0.62 (94.0% right, kept).
+    outcomes = []
+    for seed, cut in ((77, 5), (78, 6), (79, 7), (80, 8)):
+        a, b, turn = _posed_pair(seed, spread=0.3)
+        b = figures.plane_cut(b, np.random.default_rng(cut))
+        match = spectral_match(Keyframe(a.points @ turn.T), Keyframe(b.points @ turn.T))
+        try:
+            require_reliable(match)
+        except UnreliableMatches:
+            outcomes.append("refused")
+            continue
+        assert _right(a, b, match.correspondence).mean() > 0.8, seed
+        assert len(match.correspondence) > 0.1 * len(b.points)
+        outcomes.append("matched")
+    assert "matched" in outcomes, outcomes
+
+
+def test_clouds_the_embedding_disagrees_with_are_refused_with_the_reason():
+    # Two unrelated shapes: whatever map comes out, it is not the embedding's.
+    rng = np.random.default_rng(3)
+    sphere = rng.normal(size=(3000, 3))
+    sphere = 0.3 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True)
+    a, _, _ = _posed_pair(9)
+    match = spectral_match(Keyframe(a.points), Keyframe(sphere))
+    with pytest.raises(UnreliableMatches) as info:
+        require_reliable(match)
+    assert "could not estimate reliable correspondences" in str(info.value)
+
+
+def test_two_meshes_are_matched_without_the_embedding():
+    # The body meshes are matched 97-100% right on their basis alone: nothing to add there.
+    m = trimesh.creation.icosphere(subdivisions=3)
+    match = spectral_match(Keyframe(m.vertices, m.faces), Keyframe(m.vertices * 1.1, m.faces))
+    assert match.agreement is None

@@ -269,13 +269,17 @@ def test_a_pair_without_correspondences_gets_estimated_ones(service):
         assert points.status_code == 200 and npy(points.content).shape == (162, 3)
 
 
-def _unmatchable_clouds() -> list[tuple[str, bytes]]:
+def _npy_files(clouds) -> list[tuple[str, bytes]]:
     files = []
-    for i, pts in enumerate(unmatchable_clouds()):
+    for i, pts in enumerate(clouds):
         buf = io.BytesIO()
         np.save(buf, pts)
         files.append((f"k{i}.npy", buf.getvalue()))
     return files
+
+
+def _unmatchable_clouds() -> list[tuple[str, bytes]]:
+    return _npy_files(unmatchable_clouds())
 
 
 def test_untrustworthy_estimated_matches_train_without_them_by_default(service):
@@ -286,10 +290,39 @@ def test_untrustworthy_estimated_matches_train_without_them_by_default(service):
         assert body["status"] == "ready", body
         (record,) = body["matches"]
         assert record["origin"] == "none" and record["count"] == 0
-        assert re.search(r"only \d+ of 642 passed the consistency checks", record["reason"])
+        assert re.search(r"only \d+ of 642 matches passed the consistency checks",
+                         record["reason"])
         assert "trained without matches" in record["reason"]
         mesh = c.get(f"/sequences/{body['id']}/frame", params={"t": 0.5, "resolution": 32})
         assert mesh.status_code == 200
+
+
+def _figure_clouds(seed: int = 2024, n: int = 3000) -> list[tuple[str, bytes]]:
+    """Two bare clouds of one procedural figure in two poses (no faces, no matches)."""
+    from core.correspondence import figures
+    rng = np.random.default_rng(seed)
+    fig = figures.random_figure(rng)
+    return _npy_files([figures.sample_surface(fig, figures.random_pose(rng, spread=0.6), n,
+                                              rng).points for _ in (0, 1)])
+
+
+def test_two_bare_clouds_with_no_options_are_matched_and_serve_points_and_meshes(service):
+    with service.client() as c:
+        r = upload(c, _figure_clouds(), json.dumps({"options": {"preset": "draft",
+                                                                "budget_s": 4}}))
+        assert r.status_code == 202, r.text
+        body = wait_status(c, r.json()["id"], {"ready", "failed"})
+        assert body["status"] == "ready", body
+        (record,) = body["matches"]
+        assert record["origin"] == "estimated" and record["count"] > 450, record
+        sid = body["id"]
+        points = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "points",
+                                                          "format": "npy"})
+        assert points.status_code == 200, points.text
+        assert npy(points.content).shape == (3000, 3)
+        mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "mesh",
+                                                        "resolution": 32, "format": "json"})
+        assert mesh.status_code == 200 and len(mesh.json()["faces"]) > 0
 
 
 def test_the_old_refusal_is_there_for_who_asks_for_it(service):

@@ -58,9 +58,9 @@ def resolve_correspondences(seq: Sequence, seed: int = 0,
             if refuse_unreliable:
                 raise
             corr[i] = PairCorrespondence.none()
-            reasons[i] = (f"estimated matches unreliable (only {exc.kept} of {exc.total} passed "
-                          f"the consistency checks): trained without matches, so implicit "
-                          f"meshes follow the shapes and carried points do not")
+            reasons[i] = (f"estimated matches unreliable ({exc.why}): trained without "
+                          f"matches, so implicit meshes follow the shapes and carried points "
+                          f"do not")
     return Sequence(seq.keyframes, seq.times, corr), reasons
 
 

@@ -11,6 +11,15 @@
 4. Every match gets a confidence; matches that fail the cycle test (source → target → source
    lands far away), the descriptor test or the local orientation test are dropped. When
    fewer than ``min_kept_share`` survive, ``require_reliable`` refuses the pair with a message.
+
+A pair that is not two meshes (bare clouds, scans, a template mesh against a scan) also gets
+the learned canonical positions (``canonical``) as descriptors beside the WKS: a cloud's
+neighbour graph glues limbs that touch, so its basis alone cannot tell them apart (8–12% of
+points right on the body clouds), while the embedding places every point on one reference
+figure whatever the pose. The functional map then regularises the embedding's noisy
+nearest-neighbour map into a smooth one. Such a pair is also refused when its map and the
+embedding's own map disagree on most points (``min_agreement``): the embedding was then
+wrong about the pair (a turn or a shape it does not know), and the map built on it too.
 """
 
 from __future__ import annotations
@@ -22,6 +31,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..keyframes import InvalidInput, Keyframe, PairCorrespondence
+from .canonical import PairFrame, pair_frame
 from .descriptors import wave_kernel_signature
 from .functional_map import map_to_functional, nearest_orthogonal, nearest_rows, zoomout
 from .orientation import coarse_orientation, local_orientation
@@ -42,6 +52,12 @@ class SpectralOptions:
     cycle_tolerance: float = 0.03   # × diameter: source→target→source may land this far
     descriptor_quantile: float = 0.95  # matches above this descriptor distance are dropped
     min_kept_share: float = 0.1     # fewer kept matches than this share: refuse to guess
+    # Pairs that are not two meshes: the learned embedding's weight beside the WKS (0: off),
+    # and the share of points on which both maps must agree (within agreement_radius × the
+    # target's diameter) for the pair to be trusted.
+    embedding_weight: float = 1.0
+    min_agreement: float = 0.55    # scripts/calibrate_agreement.py: procedural pairs only
+    agreement_radius: float = 0.05
 
 
 @dataclass
@@ -50,6 +66,8 @@ class SpectralMatch:
     dense: np.ndarray             # target index for every source point in ``source_rows``
     source_rows: np.ndarray       # the source points matched (all, or a subset of a cloud)
     handedness: float             # share of coarse neighbourhoods whose orientation is kept
+    # Share of points mapped where the embedding alone maps them; None without an embedding.
+    agreement: float | None = None
 
 
 def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
@@ -70,9 +88,12 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     tgt_pts = np.asarray(target.vertices, np.float64)
     neighbours = cKDTree(src_pts).query(src_pts, 9)[1][:, 1:]
     diameter = float(np.linalg.norm(tgt_pts.max(0) - tgt_pts.min(0)))
+    frame = None
+    if options.embedding_weight > 0 and not (source.is_mesh and target.is_mesh):
+        frame = pair_frame(src_pts, tgt_pts, seed)
     best = None
     for size in sizes:
-        match = _match_at(source, target, seed, options, size)
+        match = _match_at(source, target, seed, options, size, frame)
         tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
         # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
         if best is None or tear < options.tear_margin * best[1]:
@@ -83,13 +104,19 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
 class UnreliableMatches(InvalidInput):
     """The estimated matches of a pair cannot be trusted (too few passed the checks)."""
 
-    def __init__(self, kept: int, total: int) -> None:
-        self.kept, self.total = kept, total
+    def __init__(self, kept: int, total: int, agreement: float | None = None) -> None:
+        self.kept, self.total, self.agreement = kept, total, agreement
         super().__init__(
-            f"could not estimate reliable correspondences: only {kept} of {total} matches "
-            f"passed the consistency checks; give some matches for this pair, "
-            f"\"same_order\" if the keyframes share a vertex order, or \"none\" to train "
-            f"without matches (then only implicit meshes follow the shapes)")
+            f"could not estimate reliable correspondences: {self.why}; give some matches "
+            f"for this pair, \"same_order\" if the keyframes share a vertex order, or "
+            f"\"none\" to train without matches (then only implicit meshes follow the shapes)")
+
+    @property
+    def why(self) -> str:
+        if self.agreement is not None:
+            return (f"the map and the learned embedding agree on only {self.agreement:.0%} of "
+                    f"the points")
+        return f"only {self.kept} of {self.total} matches passed the consistency checks"
 
 
 def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOptions()) -> None:
@@ -101,17 +128,25 @@ def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOp
     kept, total = len(match.correspondence), len(match.source_rows)
     if kept < max(4, options.min_kept_share * total):
         raise UnreliableMatches(kept, total)
+    if match.agreement is not None and match.agreement < options.min_agreement:
+        raise UnreliableMatches(kept, total, match.agreement)
 
 
 def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
-              size: int) -> SpectralMatch:
+              size: int, frame: PairFrame | None = None) -> SpectralMatch:
     rng = np.random.default_rng(seed)
     src_kf, s_rows = _matching_input(source, size, rng)
     tgt_kf, t_rows = _matching_input(target, size, rng)
     src = build_surface(src_kf, options.n_eigen, "source")
     tgt = build_surface(tgt_kf, options.n_eigen, "target")
-    d_src = wave_kernel_signature(src.evals, src.evecs)
-    d_tgt = wave_kernel_signature(tgt.evals, tgt.evecs)
+    wks_src = wave_kernel_signature(src.evals, src.evecs)
+    wks_tgt = wave_kernel_signature(tgt.evals, tgt.evecs)
+    d_src, d_tgt, e_src, e_tgt = wks_src, wks_tgt, None, None
+    if frame is not None:
+        e_src = frame.embed(src_kf.vertices, seed)
+        e_tgt = frame.embed(tgt_kf.vertices, seed + 100)
+        d_src = _with_embedding(wks_src, e_src, options.embedding_weight)
+        d_tgt = _with_embedding(wks_tgt, e_tgt, options.embedding_weight)
     r, t = rigid_alignment(src.points, tgt.points, seed=seed)
     moved = src.points @ r.T + t
     first_maps = [_descriptor_map(src, tgt, d_src, d_tgt, moved, w)
@@ -119,7 +154,8 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
 
     screen = np.sort(rng.choice(len(src.points), min(options.screen_points, len(src.points)),
                                 replace=False))
-    flip = _odd_signs(src, d_src, max(options.k_starts), options.odd_threshold)
+    # The symmetry test needs symmetric descriptors: the WKS alone, not the embedding.
+    flip = _odd_signs(src, wks_src, max(options.k_starts), options.odd_threshold)
     best = None
     candidates = [(p0, k, sign) for p0 in first_maps for k in options.k_starts
                   for sign in (False, True)]
@@ -141,8 +177,13 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
     oriented = local_orientation(src, tgt, p) > 0
     keep = oriented & (cycle < options.cycle_tolerance) & \
         (desc <= np.quantile(desc, options.descriptor_quantile))
+    agreement = None
+    if e_src is not None:
+        alone = cKDTree(e_tgt).query(e_src)[1]
+        apart = np.linalg.norm(tgt.points[p] - tgt.points[alone], axis=1) / tgt.diameter
+        agreement = float(np.mean(apart < options.agreement_radius))
     if keep.sum() < 4:
-        return SpectralMatch(PairCorrespondence.none(), t_rows[p], s_rows, handedness)
+        return SpectralMatch(PairCorrespondence.none(), t_rows[p], s_rows, handedness, agreement)
     conf = np.exp(-((cycle / options.cycle_tolerance) ** 2)) * \
         np.exp(-((desc / (np.median(desc) + 1e-12)) ** 2) / 8.0)
     # Decimation can put two matched points on one input vertex: keep the surer match.
@@ -150,7 +191,14 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
     src_idx, tgt_idx, conf = s_rows[keep][order], t_rows[p[keep]][order], conf[keep][order]
     _, first = np.unique(src_idx, return_index=True)
     corr = PairCorrespondence(src_idx[first], tgt_idx[first], conf[first])
-    return SpectralMatch(corr, t_rows[p], s_rows, handedness)
+    return SpectralMatch(corr, t_rows[p], s_rows, handedness, agreement)
+
+
+def _with_embedding(wks: np.ndarray, canonical: np.ndarray, weight: float) -> np.ndarray:
+    """WKS scaled to unit RMS beside canonical positions divided by 0.3, about their own RMS
+    size (in the reference figure's heights), so that at weight 1 both weigh alike."""
+    wks = wks / np.sqrt(np.mean(np.sum(wks ** 2, axis=1)))
+    return np.hstack([wks, weight * canonical / 0.3])
 
 
 def _tear(match: SpectralMatch, src_pts: np.ndarray, tgt_pts: np.ndarray,
