@@ -28,6 +28,7 @@ from .correspondence import PairMatches, match_summary, resolve_correspondences
 from .keyframes import Keyframe, Normalisation, Sequence
 from .landing import PairLanding
 from .model import FourDeformNet, ShapeModel, Timeline
+from .normals import oriented_normals
 from .objective import draw_batch, step_losses, total_loss
 from .runtime import configure_torch
 from .sampling import PairData, pair_data, surface_pool
@@ -84,7 +85,7 @@ def prepare(sequence: Sequence, cfg: TrainConfig,
     While matches are estimated ``on_progress`` hears a "matching" phase before each pair,
     and can cancel there as during training.
     """
-    given = sequence.validated()
+    given = _with_normals(sequence.validated())
     t0 = time.perf_counter()
 
     def report(done: int, total: int) -> None:
@@ -105,6 +106,14 @@ def prepare(sequence: Sequence, cfg: TrainConfig,
     hi = torch.tensor(pts.max(0) + cfg.box_margin, dtype=torch.float32)
     return PreparedSequence(seq.keyframes, norm, Timeline(seq.times), pairs, lo, hi,
                             match_summary(given, seq, reasons))
+
+
+def _with_normals(seq: Sequence) -> Sequence:
+    """Bare clouds given without normals get oriented estimates (``core.normals``), for the
+    matcher and for the SDF fit's normal term."""
+    kfs = [kf if kf.is_mesh or kf.normals is not None else
+           Keyframe(kf.vertices, None, oriented_normals(kf.vertices)) for kf in seq.keyframes]
+    return Sequence(kfs, seq.times, seq.correspondences)
 
 
 def phase_at(p: float, cfg: TrainConfig) -> tuple[str, float]:

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 import robust_laplacian
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
+from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import eigsh
 from scipy.spatial import cKDTree
 
 from ..keyframes import InvalidInput, Keyframe
+from ..normals import oriented_normals
 
 NEIGHBOURS = 12          # local neighbourhoods: normals, orientation tests
 LAPLACIAN_NEIGHBOURS = 30  # the point-cloud Laplacian's tangent triangulation
@@ -118,38 +119,8 @@ def _mesh_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 def _point_normals(v: np.ndarray, given: np.ndarray | None) -> np.ndarray:
-    if given is not None:
-        return _unit(np.asarray(given, np.float64))
-    tree = cKDTree(v)
-    _, idx = tree.query(v, NEIGHBOURS + 1)
-    nb = v[idx] - v[idx].mean(1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nb, nb)
-    n = np.linalg.eigh(cov)[1][:, :, 0]
-    return _orient(v, n, idx)
-
-
-def _orient(v: np.ndarray, n: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Consistent sign along a minimum spanning tree of 1 − |nᵢ·nⱼ| (Hoppe et al. 1992)."""
-    rows = np.repeat(np.arange(len(v)), idx.shape[1] - 1)
-    cols = idx[:, 1:].ravel()
-    w = 1.0 - np.abs(np.einsum("ij,ij->i", n[rows], n[cols])) + 1e-6
-    g = sp.coo_matrix((w, (rows, cols)), shape=(len(v), len(v))).tocsr()
-    tree = minimum_spanning_tree(g + g.T)
-    tree = tree + tree.T
-    out = n.copy()
-    seen = np.zeros(len(v), bool)
-    for root in range(len(v)):  # one breadth-first sweep per connected piece
-        if seen[root]:
-            continue
-        order, pred = breadth_first_order(tree, root, directed=False)
-        seen[order] = True
-        for i in order[1:]:
-            if out[i] @ out[pred[i]] < 0:
-                out[i] = -out[i]
-    # Outward on the whole: normals should on average point away from the centroid.
-    if np.einsum("ij,ij->", out, v - v.mean(0)) < 0:
-        out = -out
-    return out
+    return _unit(np.asarray(given, np.float64)) if given is not None else \
+        oriented_normals(v, NEIGHBOURS)
 
 
 def _point_operators(v: np.ndarray, normals: np.ndarray,

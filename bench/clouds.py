@@ -1,0 +1,119 @@
+"""End to end on bare point clouds: what a user who uploads two clouds and nothing else gets.
+
+    python -m bench.clouds [--data ../shared/data/human-13k] [--keys 0,1] [--budget 120]
+                           [--resolution 128] [--seed 0] [--correspondences estimated|none]
+
+Two keyframes of ``a_motion`` given as their shipped bare clouds (``key_0k_pc.ply``:
+independent surface samples, no faces, no matches), trained with the default configuration
+and matches estimated as the service estimates them. Scored at the captured in-betweens:
+the implicit mesh (``kind=mesh``) against the true mesh (CD ×10⁴, HD ×10²), beside linear
+interpolation of the true meshes, which the user does not have (the bar issue 13 sets);
+cloud 0 carried to each in-between (``kind=points``) against its points' true positions
+there (each point's triangle and barycentric weights, ``key_0k_pc_gt.npz``, on the true mesh
+at t), beside linear interpolation of the same points' true positions at the two keys; and
+cloud 0 carried to the second key against its true positions there. Units are metres; the
+seconds include the estimation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from core.advect import UnmatchedPairs
+from core.config import TrainConfig
+from core.frames import frame_at
+from core.keyframes import Keyframe, PairCorrespondence, Sequence
+from core.metrics import mesh_chamfer_hausdorff, rmse
+from core.train import train
+
+
+def _on_mesh(verts: np.ndarray, faces: np.ndarray, gt: dict) -> np.ndarray:
+    """Where points given by (triangle, barycentric weights) lie on a mesh posed as ``verts``."""
+    return np.einsum("nk,nkc->nc", gt["bary"], verts[faces[gt["face_id"]]])
+
+
+def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed: int,
+        matches: str = "estimated") -> dict:
+    a = data / "a_motion"
+    faces = np.load(data / "faces.npy")
+    verts = np.load(a / "verts_mocap.npy")
+    times = np.load(a / "times_s.npy")
+    key_frames = np.nonzero(np.load(a / "is_key.npy"))[0][list(keys)]
+    clouds = [np.asarray(trimesh.load(a / f"key_{k:02d}_pc.ply", process=False).vertices)
+              for k in keys]
+    gt0 = dict(np.load(a / f"key_{keys[0]:02d}_pc_gt.npz"))
+    corr = [None] if matches == "estimated" else [PairCorrespondence.none()]
+    cfg = TrainConfig(budget_s=budget, steps=100_000, seed=seed)
+    t0 = time.perf_counter()
+    result = train(Sequence([Keyframe(c) for c in clouds], times[key_frames], corr), cfg)
+    seconds = time.perf_counter() - t0
+    model = result.model
+    f0, f1 = key_frames
+    start, end = (_on_mesh(verts[f], faces, gt0) for f in (f0, f1))
+    rows = {k: [] for k in ("cd", "hd", "lin_cd", "lin_hd", "p", "lin_p")}
+    carried_ok = not model.unmatched_pairs
+    for f in range(f0 + 1, f1):
+        t, w = float(times[f]), (times[f] - times[f0]) / (times[f1] - times[f0])
+        imp = frame_at(model, t, "mesh", resolution=resolution)
+        for name, (v, fc) in (("", (imp.vertices, imp.faces)),
+                              ("lin_", ((1 - w) * verts[f0] + w * verts[f1], faces))):
+            cd, hd = mesh_chamfer_hausdorff(v, fc, verts[f], faces)
+            rows[name + "cd"].append(cd)
+            rows[name + "hd"].append(hd)
+        truth = _on_mesh(verts[f], faces, gt0)
+        rows["lin_p"].append(rmse((1 - w) * start + w * end, truth))
+        if carried_ok:
+            rows["p"].append(rmse(frame_at(model, t, "points", source_keyframe=0).vertices,
+                                  truth))
+    try:
+        at_end = rmse(frame_at(model, float(times[f1]), "points", source_keyframe=0).vertices,
+                      end)
+    except UnmatchedPairs:
+        at_end = None
+    m = result.matches[0]
+    return {"keys": keys, "points": len(clouds[0]), "seconds": seconds, "steps": result.steps,
+            "origin": m.origin, "count": m.count, "reason": m.reason, "at_end_cm": None
+            if at_end is None else 100 * at_end,
+            **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
+
+
+def table(results: list[dict]) -> str:
+    fmt = lambda x, s=1.0, d=2: "—" if x is None else f"{s * x:.{d}f}"  # noqa: E731
+    ratio = lambda a, b: "—" if a is None or b is None else f"{a / b:.2f}×"  # noqa: E731
+    out = ["| keys | points | matches | train (s) | implicit CD ×10⁴ | linear CD ×10⁴ | × linear "
+           "| implicit HD ×10² | linear HD ×10² | cloud 0 carried P-RMSE (cm) | linear (cm) "
+           "| × linear | at the second key (cm) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        matches = f"{r['origin']} {r['count']:,}" + (f" ({r['reason']})" if r["reason"] else "")
+        out.append(
+            f"| {r['keys'][0]}→{r['keys'][1]} | {r['points']:,} | {matches} | {r['seconds']:.0f} "
+            f"| {fmt(r['cd'], 1e4)} | {fmt(r['lin_cd'], 1e4)} | {ratio(r['cd'], r['lin_cd'])} "
+            f"| {fmt(r['hd'], 1e2)} | {fmt(r['lin_hd'], 1e2)} | {fmt(r['p'], 100)} "
+            f"| {fmt(r['lin_p'], 100)} | {ratio(r['p'], r['lin_p'])} | {fmt(r['at_end_cm'])} |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=Path("../shared/data/human-13k"))
+    ap.add_argument("--keys", default="0,1", help="two keyframes of a_motion, e.g. 0,4")
+    ap.add_argument("--budget", type=float, default=TrainConfig().budget_s)
+    ap.add_argument("--resolution", type=int, default=128)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--correspondences", choices=["estimated", "none"], default="estimated")
+    args = ap.parse_args(argv)
+    if not (args.data / "a_motion").exists():
+        raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
+    keys = tuple(int(k) for k in args.keys.split(","))
+    print(table([run(args.data, keys, args.budget, args.resolution, args.seed,
+                     args.correspondences)]))
+
+
+if __name__ == "__main__":
+    main()
