@@ -58,7 +58,9 @@ def test_the_connection_goes_to_the_vetted_address_and_keeps_the_name():
     with Receiver() as rx:
         url = rx.url.replace("127.0.0.1", "rebind.invalid")
         req = urllib.request.Request(url, data=b"{}", method="POST")
-        with pinned_http.opener("127.0.0.1").open(req, timeout=5) as resp:
+        # The first vetted address refuses (the receiver listens on 127.0.0.1 only): the next
+        # one is tried, as for a host with an IPv6 and an IPv4 address.
+        with pinned_http.opener(["127.0.0.2", "127.0.0.1"]).open(req, timeout=5) as resp:
             assert resp.status == 200
         assert rx.received[0][0]["host"] == f"rebind.invalid:{rx.port}"
 
@@ -77,11 +79,11 @@ def test_tls_to_a_pinned_address_checks_the_certificate_against_the_name(tmp_pat
     with Receiver(tls=server_ctx) as rx:
         url = f"https://rebind.invalid:{rx.port}/hook"
         req = urllib.request.Request(url, data=b"{}", method="POST")
-        with pinned_http.opener("127.0.0.1", context=client_ctx).open(req, timeout=5) as resp:
+        with pinned_http.opener(["127.0.0.1"], context=client_ctx).open(req, timeout=5) as resp:
             assert resp.status == 200
         # Asked for by address, the same certificate is refused: the check is a real one.
         with pytest.raises(urllib.error.URLError, match="certificate"):
-            pinned_http.opener("127.0.0.1", context=client_ctx).open(
+            pinned_http.opener(["127.0.0.1"], context=client_ctx).open(
                 urllib.request.Request(f"https://127.0.0.1:{rx.port}/hook", data=b"{}"),
                 timeout=5)
 

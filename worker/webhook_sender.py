@@ -73,7 +73,7 @@ def post(delivery: WebhookDeliveryRow, settings: Settings) -> Outcome:
                                  headers=headers)
     proxied = urllib.request.getproxies().get(req.type) and \
         not urllib.request.proxy_bypass(req.host)
-    opener = pinned_http.opener(addresses[0], _NoRedirect) if addresses and not proxied \
+    opener = pinned_http.opener(addresses, _NoRedirect) if addresses and not proxied \
         else _OPENER
     try:
         with opener.open(req, timeout=settings.webhook_timeout_s) as resp:
