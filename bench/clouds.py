@@ -11,8 +11,8 @@ interpolation of the true meshes, which the user does not have (the bar issue 13
 cloud 0 carried to each in-between (``kind=points``) against its points' true positions
 there (each point's triangle and barycentric weights, ``key_0k_pc_gt.npz``, on the true mesh
 at t), beside linear interpolation of the same points' true positions at the two keys; and
-cloud 0 carried to the second key against its true positions there. Units are metres; the
-seconds include the estimation.
+cloud 0 carried to the second key against its true positions there, with landing (what the
+service serves) and by the flow alone. Units are metres; the seconds include the estimation.
 """
 
 from __future__ import annotations
@@ -73,12 +73,17 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     try:
         at_end = rmse(frame_at(model, float(times[f1]), "points", source_keyframe=0).vertices,
                       end)
+        kept, model.landing = model.landing, {}  # the flow alone, without landing
+        at_end_flow = rmse(frame_at(model, float(times[f1]), "points",
+                                    source_keyframe=0).vertices, end)
+        model.landing = kept
     except UnmatchedPairs:
-        at_end = None
+        at_end = at_end_flow = None
     m = result.matches[0]
     return {"keys": keys, "points": len(clouds[0]), "seconds": seconds, "steps": result.steps,
-            "origin": m.origin, "count": m.count, "reason": m.reason, "at_end_cm": None
-            if at_end is None else 100 * at_end,
+            "origin": m.origin, "count": m.count, "reason": m.reason,
+            "at_end_cm": None if at_end is None else 100 * at_end,
+            "at_end_flow_cm": None if at_end_flow is None else 100 * at_end_flow,
             **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
 
 
@@ -87,15 +92,16 @@ def table(results: list[dict]) -> str:
     ratio = lambda a, b: "—" if a is None or b is None else f"{a / b:.2f}×"  # noqa: E731
     out = ["| keys | points | matches | train (s) | implicit CD ×10⁴ | linear CD ×10⁴ | × linear "
            "| implicit HD ×10² | linear HD ×10² | cloud 0 carried P-RMSE (cm) | linear (cm) "
-           "| × linear | at the second key (cm) |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| × linear | at the second key (cm) | flow only, no landing (cm) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         matches = f"{r['origin']} {r['count']:,}" + (f" ({r['reason']})" if r["reason"] else "")
         out.append(
             f"| {r['keys'][0]}→{r['keys'][1]} | {r['points']:,} | {matches} | {r['seconds']:.0f} "
             f"| {fmt(r['cd'], 1e4)} | {fmt(r['lin_cd'], 1e4)} | {ratio(r['cd'], r['lin_cd'])} "
             f"| {fmt(r['hd'], 1e2)} | {fmt(r['lin_hd'], 1e2)} | {fmt(r['p'], 100)} "
-            f"| {fmt(r['lin_p'], 100)} | {ratio(r['p'], r['lin_p'])} | {fmt(r['at_end_cm'])} |")
+            f"| {fmt(r['lin_p'], 100)} | {ratio(r['p'], r['lin_p'])} | {fmt(r['at_end_cm'])} "
+            f"| {fmt(r['at_end_flow_cm'])} |")
     return "\n".join(out)
 
 
