@@ -10,7 +10,9 @@ some. ``spectral_match`` matches it as the service does; the figures' canonical 
 which kept matches are right (within 5% of the reference figure's diameter). Printed: every
 pair's agreement (``SpectralMatch.agreement``) and kept share with the share of kept matches
 that are right, then, per candidate threshold, how many pairs it lets through and how right
-their matches are. Seeds differ from the embedding's training seeds (0 and 1).
+their matches are. Seeds differ from the embedding's training seeds (0 and 1). The shipped
+``SpectralOptions.min_agreement`` (0.55) is the lowest threshold whose worst let-through pair
+was at least 75% right with ``--pairs 32 --seed 11`` (docs/method.md has the table).
 """
 
 from __future__ import annotations

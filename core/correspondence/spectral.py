@@ -102,7 +102,8 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
 
 
 class UnreliableMatches(InvalidInput):
-    """The estimated matches of a pair cannot be trusted (too few passed the checks)."""
+    """The estimated matches of a pair cannot be trusted: too few passed the checks, or (a
+    pair with a cloud) the map strays from the learned embedding's."""
 
     def __init__(self, kept: int, total: int, agreement: float | None = None) -> None:
         self.kept, self.total, self.agreement = kept, total, agreement
