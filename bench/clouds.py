@@ -31,10 +31,7 @@ from core.keyframes import Keyframe, PairCorrespondence, Sequence
 from core.metrics import mesh_chamfer_hausdorff, rmse
 from core.train import train
 
-
-def _on_mesh(verts: np.ndarray, faces: np.ndarray, gt: dict) -> np.ndarray:
-    """Where points given by (triangle, barycentric weights) lie on a mesh posed as ``verts``."""
-    return np.einsum("nk,nkc->nc", gt["bary"], verts[faces[gt["face_id"]]])
+from .quality import flow_only, points_on_mesh
 
 
 def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed: int,
@@ -54,7 +51,7 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     seconds = time.perf_counter() - t0
     model = result.model
     f0, f1 = key_frames
-    start, end = (_on_mesh(verts[f], faces, gt0) for f in (f0, f1))
+    start, end = (points_on_mesh(verts[f], faces, gt0) for f in (f0, f1))
     rows = {k: [] for k in ("cd", "hd", "lin_cd", "lin_hd", "p", "lin_p")}
     carried_ok = not model.unmatched_pairs
     for f in range(f0 + 1, f1):
@@ -65,7 +62,7 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
             cd, hd = mesh_chamfer_hausdorff(v, fc, verts[f], faces)
             rows[name + "cd"].append(cd)
             rows[name + "hd"].append(hd)
-        truth = _on_mesh(verts[f], faces, gt0)
+        truth = points_on_mesh(verts[f], faces, gt0)
         rows["lin_p"].append(rmse((1 - w) * start + w * end, truth))
         if carried_ok:
             rows["p"].append(rmse(frame_at(model, t, "points", source_keyframe=0).vertices,
@@ -73,10 +70,8 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     try:
         at_end = rmse(frame_at(model, float(times[f1]), "points", source_keyframe=0).vertices,
                       end)
-        kept, model.landing = model.landing, {}  # the flow alone, without landing
-        at_end_flow = rmse(frame_at(model, float(times[f1]), "points",
-                                    source_keyframe=0).vertices, end)
-        model.landing = kept
+        at_end_flow = rmse(flow_only(model, lambda: frame_at(
+            model, float(times[f1]), "points", source_keyframe=0)).vertices, end)
     except UnmatchedPairs:
         at_end = at_end_flow = None
     m = result.matches[0]

@@ -94,9 +94,8 @@ def load(data: Path, name: str) -> Scenario:
         if name == "scans":
             scan = data / "f_scans"
             g = np.load(scan / "key_00_scan_gt.npz")
-            tri = verts[keys[1]][faces[g["face_id"]]]             # (n, 3, 3) at key 1
             sc.probe_points = np.asarray(_mesh(scan / "key_00_scan.ply").vertices)
-            sc.probe_truth = np.einsum("nk,nkc->nc", g["bary"], tri)
+            sc.probe_truth = points_on_mesh(verts[keys[1]], faces, g)
             sc.gt_times, sc.gt_verts = np.zeros(0), []
         return sc
     if name == "large":
@@ -114,6 +113,12 @@ def load(data: Path, name: str) -> Scenario:
         e = data / "e_topology"
         return _two(name, _mesh(e / "src.ply"), _mesh(e / "tgt.ply"))
     raise SystemExit(f"unknown scenario {name!r} (choose from {ALL})")
+
+
+def points_on_mesh(verts: np.ndarray, faces: np.ndarray, gt) -> np.ndarray:
+    """Where points given by ``gt`` (``face_id``, ``bary``: each point's triangle and
+    barycentric weights) lie on the mesh posed as ``verts``."""
+    return np.einsum("nk,nkc->nc", gt["bary"], verts[faces[gt["face_id"]]])
 
 
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
@@ -156,7 +161,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             candidates.insert(0, ("linear interpolation", lerp, sc.faces[0]))
         if not model.unmatched_pairs:  # the service carries no points through such a pair
             adv = frame_at(model, t, "advected")
-            flow = _flow_only(model, lambda: frame_at(model, t, "advected"))
+            flow = flow_only(model, lambda: frame_at(model, t, "advected"))
             candidates[:0] = [("ours (advected)", adv.vertices, adv.faces),
                               ("ours (advected, flow only)", flow.vertices, flow.faces)]
         for method, v, f in candidates:
@@ -192,7 +197,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
     return out
 
 
-def _flow_only(model, make):
+def flow_only(model, make):
     """What ``make()`` returns with landing off (the paper's output: the flow alone)."""
     kept, model.landing = model.landing, {}
     try:
@@ -218,7 +223,7 @@ def _where_the_source_ends(sc: Scenario, model) -> dict:
         moved = flow = _carried_anyway(model, sc, t_end)
     else:
         moved = frame_at(model, t_end, "advected", source_keyframe=0)
-        flow = _flow_only(model, lambda: frame_at(model, t_end, "advected", source_keyframe=0))
+        flow = flow_only(model, lambda: frame_at(model, t_end, "advected", source_keyframe=0))
     last = sc.keyframes[-1]
     if len(sc.truth) == 1:
         truth = sc.truth[0]
