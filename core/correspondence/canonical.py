@@ -77,12 +77,12 @@ def pair_frame(source: np.ndarray, target: np.ndarray, seed: int = 0, up: str | 
 
 def canonical_match(source: Keyframe, target: Keyframe, seed: int = 0, up: str | None = None,
                     options: CanonicalOptions = CanonicalOptions()) -> CanonicalMatch:
-    frame = pair_frame(source.vertices, target.vertices, seed, up, options)
     rng = np.random.default_rng(seed)
     s_rows = _rows(len(source.vertices), options.max_points, rng)
     t_rows = _rows(len(target.vertices), options.max_points, rng)
     src = np.asarray(source.vertices, np.float64)[s_rows]
     tgt = np.asarray(target.vertices, np.float64)[t_rows]
+    frame = pair_frame(src, tgt, seed, up, options)  # on the same subsets, not drawn again
     d, j, cycle, keep = _kept(frame, src, tgt, seed, options.passes, options)
     conf = (np.exp(-(cycle / options.cycle_tolerance) ** 2)
             * np.exp(-(d / options.embedding_tolerance) ** 2))
