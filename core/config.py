@@ -38,6 +38,7 @@ class LossWeights:
     volume: float = 0.1              # |div V|
     distortion: float = 0.2          # J2 of D = ½(∇V + ∇Vᵀ)
     stretching: float = 0.05         # ‖P(h∇Vᵀ∇V + ∇V + ∇Vᵀ)P‖_F
+    continuity: float = 10.0         # ‖V_k(x, 1) − V_{k+1}(x, 0)‖² at shared keyframes
     level_set: float = 20.0          # (∂sφ + V·∇φ + λφR)²
     surface: float = 100.0           # |φ| on keyframe samples
     surface_flow: float = 100.0      # |φ| on source samples carried by the flow

@@ -60,6 +60,12 @@ def smoothness_loss(velocity: Tensor, laplacian: Tensor, alpha: float) -> Tensor
     return ((velocity - alpha * laplacian) ** 2).sum(-1).mean()
 
 
+def continuity_loss(v_end: Tensor, v_start: Tensor) -> Tensor:
+    """Velocity continuity at a keyframe shared by two pairs: mean ‖V_k(x, 1) − V_{k+1}(x, 0)‖²,
+    both already in one time unit (see ``objective``). Not in the paper (see docs/method.md)."""
+    return ((v_end - v_start) ** 2).sum(-1).mean()
+
+
 def divergence(jac: Tensor) -> Tensor:
     """div V = tr ∇V per point."""
     return jac.diagonal(dim1=-2, dim2=-1).sum(-1)

@@ -144,8 +144,10 @@ def flow_back(net: FourDeformNet, y1: Tensor, code: Tensor, cfg: TrainConfig) ->
 
 
 def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: float,
-                train_velocity: bool) -> dict[str, Tensor]:
-    """All loss terms of one step, unweighted. ``coupling`` > 0 adds the φ–V terms."""
+                train_velocity: bool, durations: Tensor | None = None) -> dict[str, Tensor]:
+    """All loss terms of one step, unweighted. ``coupling`` > 0 adds the φ–V terms;
+    ``durations`` (each pair's length in caller time) adds velocity continuity at the
+    keyframes two pairs share."""
     out: dict[str, Tensor] = {}
     n_match, n_surf = len(batch.match.x), len(batch.src_surface.x)
     flowing = Rows.cat([batch.match, batch.src_surface, batch.src_near])
@@ -179,6 +181,10 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
                                               cfg.smoothness_alpha)
         out["volume"] = L.volume_loss(jac)
         out["distortion"] = L.distortion_loss(jac)
+        if durations is not None:
+            continuity = _continuity(net, batch.tgt_surface, durations)
+            if continuity is not None:
+                out["continuity"] = continuity
 
     # φ on everything at s = 0 (level 0 of the flow holds keyframe k's samples), on keyframe
     # k+1's samples at s = 1, on box samples at random s and, when coupled, on every later level.
@@ -226,6 +232,24 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
             out["stretching"] = L.stretching_loss(jac_on, normals_on, cfg.stretching_step)
     out["eikonal"] = L.eikonal_loss(torch.cat(eik_grads))
     return out
+
+
+def _continuity(net: FourDeformNet, at: Rows, durations: Tensor) -> Tensor | None:
+    """``continuity_loss`` on keyframe k+1's samples of pairs k that have a next pair.
+
+    Velocities are per unit of pair-local time s; a pair of duration d moves a point by
+    V/d per unit of caller time, so both are brought to the mean duration of the two pairs.
+    """
+    inner = at.pair < len(durations) - 1
+    if not bool(inner.any()):
+        return None
+    x, pair = at.x[inner], at.pair[inner]
+    d_end, d_start = durations[pair], durations[pair + 1]
+    mean = 0.5 * (d_end + d_start)
+    v_end = net.v(x, torch.ones(len(x)), net.pair_code(pair)) * (mean / d_end).unsqueeze(-1)
+    v_start = net.v(x, torch.zeros(len(x)), net.pair_code(pair + 1)) * \
+        (mean / d_start).unsqueeze(-1)
+    return L.continuity_loss(v_end, v_start)
 
 
 def _phi_on_blocks(net: FourDeformNet, blocks: dict[str, tuple[Rows, Tensor]]

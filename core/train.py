@@ -147,6 +147,9 @@ class Trainer:
         self.pair_rng = np.random.default_rng(cfg.seed)
         self.step = 0
         self.elapsed = 0.0
+        tl = prepared.timeline
+        self.durations = torch.tensor([tl.duration(p) for p in range(tl.n_pairs)],
+                                      dtype=torch.float32)
 
     def progress(self) -> float:
         p = self.step / self.cfg.steps
@@ -172,7 +175,8 @@ class Trainer:
         train_velocity = phase != "finetune"
         batch = draw_batch(self._pairs_for_step(), self.cfg, self.data.box_lo,
                            self.data.box_hi, self.gen)
-        terms = step_losses(self.net, batch, self.cfg, coupling, train_velocity)
+        terms = step_losses(self.net, batch, self.cfg, coupling, train_velocity,
+                            self.durations)
         loss = total_loss(terms, self.cfg, coupling)
         self.opt_phi.zero_grad(set_to_none=True)
         self.opt_v.zero_grad(set_to_none=True)

@@ -138,3 +138,10 @@ def test_truncated_distance_fit():
     d = torch.tensor([0.05, 0.05, 2.0, 0.0])
     # Far away only |φ| ≥ τ is asked; a spurious zero (last) is penalised.
     assert L.distance_loss(phi, d, truncation=0.1) == pytest.approx((0 + 0 + 0 + 0.01) / 4)
+
+
+def test_continuity_is_the_squared_velocity_jump():
+    v = torch.tensor([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    assert float(L.continuity_loss(v, v)) == 0.0
+    jump = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 3.0]])
+    assert float(L.continuity_loss(v + jump, v)) == pytest.approx((1.0 + 9.0) / 2)
