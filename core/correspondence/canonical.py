@@ -32,6 +32,7 @@ class CanonicalOptions:
     cycle_tolerance: float = 0.02     # × source diameter
     embedding_tolerance: float = 0.02  # × reference height
     max_points: int = 10_000          # larger keyframes are matched on a random subset
+    screen_points: int = 3072         # points per keyframe while the turns are compared
 
 
 @dataclass(frozen=True)
@@ -63,13 +64,17 @@ def up_axis(points: np.ndarray) -> str:
 
 def pair_frame(source: np.ndarray, target: np.ndarray, seed: int = 0, up: str | None = None,
                options: CanonicalOptions = CanonicalOptions()) -> PairFrame:
-    """The frame of a pair: the turn whose embedding map keeps the most matches."""
+    """The frame of a pair: the turn whose embedding map keeps the most matches.
+
+    Turns are compared on ``options.screen_points`` of each keyframe (two of the network's
+    chunks): which turn wins is a coarse question, and every turn costs a pass over both."""
     rng = np.random.default_rng(seed)
-    src = np.asarray(source, np.float64)[_rows(len(source), options.max_points, rng)]
-    tgt = np.asarray(target, np.float64)[_rows(len(target), options.max_points, rng)]
-    up = up or up_axis(src)
+    source, target = np.asarray(source, np.float64), np.asarray(target, np.float64)
+    up = up or up_axis(source)
     # One scale for both: a partial target keeps the size of the full source.
-    scale = float(max(np.ptp(src, axis=0).max(), np.ptp(tgt, axis=0).max()))
+    scale = float(max(np.ptp(source, axis=0).max(), np.ptp(target, axis=0).max()))
+    src = source[_rows(len(source), options.screen_points, rng)]
+    tgt = target[_rows(len(target), options.screen_points, rng)]
     turns = 2 * np.pi * np.arange(options.yaws) / options.yaws
     frames = [PairFrame(up, scale, float(y)) for y in turns]
     return max(frames, key=lambda f: _kept(f, src, tgt, seed, 1, options)[3].mean())

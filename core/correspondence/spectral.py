@@ -31,7 +31,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..keyframes import InvalidInput, Keyframe, PairCorrespondence
-from .canonical import PairFrame, pair_frame
+from .canonical import pair_frame
 from .descriptors import wave_kernel_signature
 from .functional_map import map_to_functional, nearest_orthogonal, nearest_rows, zoomout
 from .orientation import coarse_orientation, local_orientation
@@ -88,12 +88,14 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     tgt_pts = np.asarray(target.vertices, np.float64)
     neighbours = cKDTree(src_pts).query(src_pts, 9)[1][:, 1:]
     diameter = float(np.linalg.norm(tgt_pts.max(0) - tgt_pts.min(0)))
-    frame = None
+    embedded = None
     if options.embedding_weight > 0 and not (source.is_mesh and target.is_mesh):
+        # Embedded once on all input points; each working size takes its rows.
         frame = pair_frame(src_pts, tgt_pts, seed)
+        embedded = (frame.embed(src_pts, seed), frame.embed(tgt_pts, seed + 100))
     best = None
     for size in sizes:
-        match = _match_at(source, target, seed, options, size, frame)
+        match = _match_at(source, target, seed, options, size, embedded)
         tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
         # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
         if best is None or tear < options.tear_margin * best[1]:
@@ -134,7 +136,10 @@ def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOp
 
 
 def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
-              size: int, frame: PairFrame | None = None) -> SpectralMatch:
+              size: int, embedded: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> SpectralMatch:
+    """The map at one working size; ``embedded``: both keyframes' canonical positions, per
+    input point (pairs that are not two meshes)."""
     rng = np.random.default_rng(seed)
     src_kf, s_rows = _matching_input(source, size, rng)
     tgt_kf, t_rows = _matching_input(target, size, rng)
@@ -143,9 +148,8 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
     wks_src = wave_kernel_signature(src.evals, src.evecs)
     wks_tgt = wave_kernel_signature(tgt.evals, tgt.evecs)
     d_src, d_tgt, e_src, e_tgt = wks_src, wks_tgt, None, None
-    if frame is not None:
-        e_src = frame.embed(src_kf.vertices, seed)
-        e_tgt = frame.embed(tgt_kf.vertices, seed + 100)
+    if embedded is not None:
+        e_src, e_tgt = embedded[0][s_rows], embedded[1][t_rows]
         d_src = _with_embedding(wks_src, e_src, options.embedding_weight)
         d_tgt = _with_embedding(wks_tgt, e_tgt, options.embedding_weight)
     r, t = rigid_alignment(src.points, tgt.points, seed=seed)
