@@ -8,7 +8,9 @@ plane, seen by one depth camera, or with a box beside it; Gaussian noise up to 0
 size. The loss is the L1 distance to the canonical positions. The script writes the weights
 and their SHA-256 (``.sha256`` beside them), which ``core.correspondence.embedding`` checks
 before loading. The shipped weights: ``--minutes 20 --yaw-spread 40 --seed 0``, then
-``--minutes 35 --yaw-spread 50 --seed 1 --init`` those (2 CPU cores, torch 2.13.0).
+``--minutes 35 --yaw-spread 50 --seed 1 --init`` those, then ``--minutes 50 --lr 1e-3
+--yaw-spread 50 --seed 2 --init`` those (2 CPU cores, torch 2.13.0; 1,139 steps in the last
+run). ``scripts/validate_embedding.py`` scores weights on held-out procedural figures.
 """
 
 from __future__ import annotations
@@ -30,9 +32,10 @@ from core.correspondence.embedding import CHUNK, WEIGHTS, EmbeddingNet, sha256  
 YAW_SPREAD = 50.0  # degrees; the matcher tries 8 turns 45° apart
 
 
-def training_sample(rng: np.random.Generator, yaw_spread: float = YAW_SPREAD
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """One network-frame cloud of CHUNK points and its canonical positions."""
+def training_sample(rng: np.random.Generator, yaw_spread: float = YAW_SPREAD,
+                    with_view: bool = False) -> tuple:
+    """One network-frame cloud of CHUNK points and its canonical positions (and, with
+    ``with_view``, which view it is: "whole", "cut" or "depth")."""
     fig = figures.random_figure(rng)
     pose = figures.random_pose(rng, spread=rng.uniform(0.3, 1.0))
     view = rng.uniform()
@@ -53,7 +56,10 @@ def training_sample(rng: np.random.Generator, yaw_spread: float = YAW_SPREAD
     p = p @ r.T
     p = (p - p.mean(0)) / (full_extent * rng.uniform(0.9, 1.1))
     p += rng.normal(scale=rng.uniform(0, 0.006), size=p.shape)
-    return p.astype(np.float32), c.astype(np.float32)
+    out = (p.astype(np.float32), c.astype(np.float32))
+    if with_view:
+        return (*out, "depth" if view >= 0.7 else "cut" if view >= 0.45 else "whole")
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -65,6 +71,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--yaw-spread", type=float, default=YAW_SPREAD,
                     help="degrees of random turn about the up axis (the matcher tries 8 turns)")
     ap.add_argument("--out", type=Path, default=WEIGHTS)
+    ap.add_argument("--lr", type=float, default=2e-3,
+                    help="peak learning rate of the cosine schedule")
     ap.add_argument("--init", type=Path, default=None,
                     help="weights to start from (a longer schedule in several runs)")
     args = ap.parse_args(argv)
@@ -76,13 +84,13 @@ def main(argv: list[str] | None = None) -> None:
         if int(state.pop("_width")) != args.width:
             raise SystemExit(f"{args.init} has another width than --width {args.width}")
         net.load_state_dict(state)
-    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
+    opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     budget = 60.0 * args.minutes
     t0 = time.perf_counter()
     step, running = 0, None
     while (elapsed := time.perf_counter() - t0) < budget:
         for group in opt.param_groups:  # cosine decay over the time budget
-            group["lr"] = 2e-3 * 0.5 * (1 + np.cos(np.pi * elapsed / budget)) + 1e-5
+            group["lr"] = args.lr * 0.5 * (1 + np.cos(np.pi * elapsed / budget)) + 1e-5
         batch = [training_sample(rng, args.yaw_spread) for _ in range(args.batch)]
         x = torch.as_tensor(np.stack([b[0] for b in batch]))
         y = torch.as_tensor(np.stack([b[1] for b in batch]))

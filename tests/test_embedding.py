@@ -96,7 +96,7 @@ def test_two_poses_of_a_figure_are_matched_through_canonical_positions():
     right = np.linalg.norm(b.canonical[m.dense] - a.canonical[m.source_rows], axis=1) < 0.05
     kept = np.linalg.norm(b.canonical[m.correspondence.target]
                           - a.canonical[m.correspondence.source], axis=1) < 0.05
-    # Measured with the shipped weights: 98.4% right, 98.5% of the 3,834 kept.
+    # Measured with the shipped weights: 98.8% right, 98.8% of the 3,830 kept.
     assert right.mean() > 0.9 and kept.mean() > 0.9
     assert len(m.correspondence) > 0.5 * len(a.points)
 
@@ -127,8 +127,8 @@ def test_the_default_estimator_matches_two_bare_clouds_of_a_posed_figure():
 def test_plane_cut_copies_are_matched_on_their_overlap_or_refused_never_wrong():
     # Partial shapes are the embedding's weak side (scripts/calibrate_agreement.py: the cut
     # pairs are the least right): what the gate must guarantee is that those it lets through
-    # are right. Measured: agreement 0.45 / 0.18 / 0.17 (54.9 / 47.4 / 36.6% right, refused)
-    # and 0.62 (94.0% right, kept).
+    # are right. Measured with the shipped weights: agreement 0.47 / 0.16 / 0.17 (52.0 / 47.1
+    # / 36.8% right, refused) and 0.63 (94.5% right, kept).
     outcomes = []
     for seed, cut in ((77, 5), (78, 6), (79, 7), (80, 8)):
         a, b, turn = _posed_pair(seed, spread=0.3)
@@ -162,3 +162,21 @@ def test_two_meshes_are_matched_without_the_embedding():
     m = trimesh.creation.icosphere(subdivisions=3)
     match = spectral_match(Keyframe(m.vertices, m.faces), Keyframe(m.vertices * 1.1, m.faces))
     assert match.agreement is None
+
+
+def test_the_validation_script_scores_weights_on_reproducible_held_out_figures():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import validate_embedding
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    first, again = (validate_embedding.held_out(4, 7000) for _ in range(2))
+    for (view, p, c), (view2, p2, c2) in zip(first, again):
+        assert view == view2 and view in ("whole", "cut", "depth")
+        np.testing.assert_array_equal(p, p2)
+    rows = validate_embedding.score(WEIGHTS, first)
+    assert sum(n for n, *_ in rows.values()) == 4
+    for n, median, within, within_fine in rows.values():
+        # The shipped weights on figures like those they were trained on: a few % of the
+        # reference height (measured 0.024-0.039 median over 60 clouds).
+        assert 0 < median < 0.1 and 0 <= within_fine <= within <= 1
