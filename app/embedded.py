@@ -7,6 +7,7 @@ the reaper make up for what the filesystem broker cannot do (redeliver a killed 
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import os
 import signal
@@ -38,12 +39,47 @@ def migrate() -> None:
     command.upgrade(cfg, "head")
 
 
-def start_worker(concurrency: int = 1) -> subprocess.Popen:
+def parse_cpus(spec: str) -> set[int]:
+    """CPU numbers from a list such as ``1``, ``0,2`` or ``2-3`` (as taskset writes them)."""
+    cpus: set[int] = set()
+    for part in spec.replace(" ", "").split(","):
+        lo, sep, hi = part.partition("-")
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise ValueError(f"not a CPU list: {spec!r} (write e.g. '1', '0,2' or '2-3')")
+        cpus.update(range(int(lo), int(hi if sep else lo) + 1))
+    return cpus
+
+
+def split_cpus(worker_spec: str) -> tuple[set[int], set[int]] | None:
+    """(API CPUs, worker CPUs) for ``FOURDEFORM_WORKER_CPUS``; None when it is empty.
+
+    Measured with ``bench.load --pin-cores`` on two cores (one run each way, README): with
+    the API on a core of its own a cached frame cost what ``/healthz`` did, p99 36 ms, and
+    the job training meanwhile made 4× the steps; sharing both, p99 275 ms.
+    """
+    if not worker_spec.strip():
+        return None
+    available = os.sched_getaffinity(0)
+    worker = parse_cpus(worker_spec)
+    if not worker <= available:
+        raise ValueError(f"FOURDEFORM_WORKER_CPUS={worker_spec!r} names CPUs this process may "
+                         f"not use (it may use {sorted(available)})")
+    api = available - worker
+    if not api:
+        raise ValueError(f"FOURDEFORM_WORKER_CPUS={worker_spec!r} leaves no CPU for the API")
+    return api, worker
+
+
+def start_worker(concurrency: int = 1, cpus: set[int] | None = None) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
            "--loglevel", "WARNING", "--queues", "train", "--concurrency", str(concurrency),
            "--pool", "prefork"]
     # Its own process group: stopping it reaches its pool processes and its reaper too.
-    return subprocess.Popen(cmd, env=dict(os.environ), start_new_session=True)
+    proc = subprocess.Popen(cmd, env=dict(os.environ), start_new_session=True)
+    if cpus:
+        # Before the interpreter has started any thread: every thread and child inherits it.
+        os.sched_setaffinity(proc.pid, cpus)
+    return proc
 
 
 class WorkerSupervisor:
@@ -130,10 +166,21 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdefo
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(message)s")
     data = prepare_environment(data_dir)
+    from .settings import get_settings
+    try:
+        cpus = split_cpus(get_settings().worker_cpus)
+    except ValueError as exc:
+        print(f"fourdeform: {exc}", file=sys.stderr)
+        return 2
+    if cpus is not None:
+        # This thread only, before any other starts: uvicorn's and the pool's threads inherit.
+        os.sched_setaffinity(0, cpus[0])
     migrate()
-    supervisor = WorkerSupervisor()
-    print(f"fourdeform: data in {data}; API on http://{host}:{port}/ (docs at /docs)",
-          flush=True)
+    supervisor = WorkerSupervisor(start=functools.partial(
+        start_worker, cpus=None if cpus is None else cpus[1]))
+    print(f"fourdeform: data in {data}; API on http://{host}:{port}/ (docs at /docs)"
+          + ("" if cpus is None else f"; API on CPUs {sorted(cpus[0])}, worker on "
+             f"{sorted(cpus[1])}"), flush=True)
     try:
         from .main import create_app
         app = create_app()

@@ -53,7 +53,12 @@ class Settings(BaseSettings):
     ready_row_ttl_s: float = Field(
         2.0, description="a ready sequence's row is reused this long by frame requests (a "
                          "delete through another API process is seen within it; 0: never)")
-    worker_threads: int | None = None
+    worker_threads: int | None = Field(
+        None, description="torch threads per worker; by default the CPUs the worker may run on")
+    worker_cpus: str = Field(
+        "", description="embedded mode: the CPUs the worker runs on (e.g. '1' or '2-3'); the "
+                        "API gets the others, so frames never wait behind training. Empty: "
+                        "both share every CPU")
     webhook_secret: str | None = Field(
         None, description="signs every webhook (Standard Webhooks: HMAC-SHA256); a `whsec_` "
                           "prefix means base64 after it. Without it, webhooks are refused")

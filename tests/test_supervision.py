@@ -162,3 +162,56 @@ def test_serve_restarts_a_killed_worker(tmp_path):
     text = (tmp_path / "serve.log").read_text()
     assert any(s.startswith("restarting: the worker exited (killed by SIGKILL)") for s in said), said
     assert "the worker exited (killed by SIGKILL); starting it again" in text, text
+
+
+def test_worker_cpus_parse_as_taskset_writes_them():
+    from app.embedded import parse_cpus, split_cpus
+
+    assert parse_cpus("1") == {1}
+    assert parse_cpus("0, 2") == {0, 2}
+    assert parse_cpus("2-4,7") == {2, 3, 4, 7}
+    for bad in ("", "a", "1-", "-1", "1;2"):
+        with pytest.raises(ValueError, match="not a CPU list"):
+            parse_cpus(bad)
+    assert split_cpus("") is None
+    available = os.sched_getaffinity(0)
+    with pytest.raises(ValueError, match="no CPU for the API"):
+        split_cpus(",".join(map(str, sorted(available))))
+    with pytest.raises(ValueError, match="may not use"):
+        split_cpus(str(max(available) + 1))
+
+
+def _allowed_cpus(pid: int) -> str:
+    status = Path(f"/proc/{pid}/status").read_text()
+    return next(line.split(":")[1].strip() for line in status.splitlines()
+                if line.startswith("Cpus_allowed_list"))
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to split")
+def test_serve_puts_the_worker_on_its_cpus_and_the_api_on_the_others(tmp_path):
+    cpus = sorted(os.sched_getaffinity(0))
+    env = dict(os.environ, FOURDEFORM_WORKER_CPUS=str(cpus[-1]), FOURDEFORM_WORKER_THREADS="1")
+    for key in ("FOURDEFORM_DATABASE_URL", "FOURDEFORM_BROKER_URL", "FOURDEFORM_DATA_DIR"):
+        env.pop(key, None)
+    port = free_port()
+    log = open(tmp_path / "serve.log", "wb")
+    serve = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
+                              "--data-dir", str(tmp_path / "data")], cwd=ROOT, env=env,
+                             stdout=log, stderr=subprocess.STDOUT)
+    try:
+        worker = _serve_worker(serve.pid)
+        api = ",".join(map(str, cpus[:-1])) if len(cpus) == 2 else None
+        deadline = time.time() + 30
+        while _allowed_cpus(worker) != str(cpus[-1]) and time.time() < deadline:
+            time.sleep(0.1)
+        assert _allowed_cpus(worker) == str(cpus[-1])
+        if api is not None:
+            assert _allowed_cpus(serve.pid) == api
+    finally:
+        serve.send_signal(signal.SIGINT)
+        try:
+            serve.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            serve.kill()
+        log.close()
+    assert f"worker on [{cpus[-1]}]" in (tmp_path / "serve.log").read_text()

@@ -68,7 +68,8 @@ def _init_child(**_kwargs) -> None:
     from core.runtime import configure_torch
     import torch
 
-    threads = settings.worker_threads or max(1, (os.cpu_count() or 2))
+    # The CPUs this process may run on (a cpuset, FOURDEFORM_WORKER_CPUS), not the machine's.
+    threads = settings.worker_threads or max(1, len(os.sched_getaffinity(0)))
     configure_torch(threads)
     torch.set_num_interop_threads(1)
 
