@@ -3,6 +3,7 @@ and ``fourdeform serve`` restarts a worker that died. Real processes, real HTTP.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -118,17 +119,32 @@ def _serve_worker(serve_pid: int, timeout: float = 60) -> int:
     raise AssertionError("serve started no worker")
 
 
-def test_serve_restarts_a_killed_worker(tmp_path):
+@contextlib.contextmanager
+def _embedded_serve(tmp_path: Path, **settings: str):
+    """``fourdeform serve`` on a free port with a fresh data directory: (process, port);
+    stopped with SIGINT, its output in tmp_path/serve.log."""
     port = free_port()
-    env = dict(os.environ, FOURDEFORM_REAPER_INTERVAL_S="1", FOURDEFORM_WORKER_THREADS="1",
-               PYTHONUNBUFFERED="1")
+    env = dict(os.environ, FOURDEFORM_WORKER_THREADS="1", PYTHONUNBUFFERED="1")
     for key in ("FOURDEFORM_DATABASE_URL", "FOURDEFORM_BROKER_URL", "FOURDEFORM_DATA_DIR"):
         env.pop(key, None)
+    env.update({f"FOURDEFORM_{k.upper()}": v for k, v in settings.items()})
     log = open(tmp_path / "serve.log", "wb")
     serve = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
                               "--data-dir", str(tmp_path / "data")], cwd=ROOT, env=env,
                              stdout=log, stderr=subprocess.STDOUT)
     try:
+        yield serve, port
+    finally:
+        serve.send_signal(signal.SIGINT)
+        try:
+            serve.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            serve.kill()
+        log.close()
+
+
+def test_serve_restarts_a_killed_worker(tmp_path):
+    with _embedded_serve(tmp_path, reaper_interval_s="1") as (serve, port):
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as c:
             deadline = time.time() + 60
             while time.time() < deadline:
@@ -152,13 +168,6 @@ def test_serve_restarts_a_killed_worker(tmp_path):
             _wait_ready(c, timeout=90)
             sid = upload(c, sphere_files(), draft_manifest(2)).json()["id"]
             assert wait_status(c, sid, {"ready", "failed"})["status"] == "ready"
-    finally:
-        serve.send_signal(signal.SIGINT)
-        try:
-            serve.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            serve.kill()
-        log.close()
     text = (tmp_path / "serve.log").read_text()
     assert any(s.startswith("restarting: the worker exited (killed by SIGKILL)") for s in said), said
     assert "the worker exited (killed by SIGKILL); starting it again" in text, text
@@ -190,28 +199,9 @@ def _allowed_cpus(pid: int) -> str:
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to split")
 def test_serve_puts_the_worker_on_its_cpus_and_the_api_on_the_others(tmp_path):
     cpus = sorted(os.sched_getaffinity(0))
-    env = dict(os.environ, FOURDEFORM_WORKER_CPUS=str(cpus[-1]), FOURDEFORM_WORKER_THREADS="1")
-    for key in ("FOURDEFORM_DATABASE_URL", "FOURDEFORM_BROKER_URL", "FOURDEFORM_DATA_DIR"):
-        env.pop(key, None)
-    port = free_port()
-    log = open(tmp_path / "serve.log", "wb")
-    serve = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
-                              "--data-dir", str(tmp_path / "data")], cwd=ROOT, env=env,
-                             stdout=log, stderr=subprocess.STDOUT)
-    try:
+    with _embedded_serve(tmp_path, worker_cpus=str(cpus[-1])) as (serve, _port):
         worker = _serve_worker(serve.pid)
-        api = ",".join(map(str, cpus[:-1])) if len(cpus) == 2 else None
-        deadline = time.time() + 30
-        while _allowed_cpus(worker) != str(cpus[-1]) and time.time() < deadline:
-            time.sleep(0.1)
         assert _allowed_cpus(worker) == str(cpus[-1])
-        if api is not None:
-            assert _allowed_cpus(serve.pid) == api
-    finally:
-        serve.send_signal(signal.SIGINT)
-        try:
-            serve.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            serve.kill()
-        log.close()
+        if len(cpus) == 2:
+            assert _allowed_cpus(serve.pid) == str(cpus[0])
     assert f"worker on [{cpus[-1]}]" in (tmp_path / "serve.log").read_text()
