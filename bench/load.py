@@ -9,9 +9,9 @@ again and again: ``points`` and a 64³ ``mesh``) and uncached ones (a new t each
 ``points``, ``advected`` and 64³ ``mesh``).
 Prints requests per second and p50/p99 latency, each as a ratio to the p50 of ``/healthz``
 measured in the same run, and how far the training job advanced meanwhile. Traffic goes to
-127.0.0.1 only. ``--pin-cores`` puts the API process on core 0 and the worker (with the pool
-processes it forks) on core 1, so that what a frame costs can be told from what the training
-job sharing the cores costs it.
+127.0.0.1 only. ``--pin-cores`` starts the service with ``FOURDEFORM_WORKER_CPUS=1``: the
+worker (with the pool processes it forks) on core 1, the API on the others, so that what a
+frame costs can be told from what the training job sharing the cores costs it.
 """
 
 from __future__ import annotations
@@ -72,36 +72,6 @@ def _wait(c: httpx.Client, sid: str, statuses: set[str], timeout: float) -> dict
     raise SystemExit(f"sequence {sid} did not reach {statuses} in {timeout} s")
 
 
-def _descendants(pid: int) -> list[int]:
-    """pid and every process below it (Linux /proc)."""
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        out.append(p)
-        for task in os.listdir(f"/proc/{p}/task"):
-            with open(f"/proc/{p}/task/{task}/children") as f:
-                todo += [int(c) for c in f.read().split()]
-    return out
-
-
-def _pin(pid: int, cores: set[int], with_children: bool) -> None:
-    """Every thread of pid (and of its descendants) onto ``cores``; new ones inherit it."""
-    for p in _descendants(pid) if with_children else [pid]:
-        for task in os.listdir(f"/proc/{p}/task"):
-            os.sched_setaffinity(int(task), cores)
-
-
-def _pin_service(server_pid: int) -> None:
-    """API (the serve process itself) on core 0, its worker process tree on core 1."""
-    if len(os.sched_getaffinity(0)) < 2:
-        raise SystemExit("--pin-cores needs at least two cores")
-    _pin(server_pid, {0}, with_children=False)
-    for task in os.listdir(f"/proc/{server_pid}/task"):
-        with open(f"/proc/{server_pid}/task/{task}/children") as f:
-            for child in f.read().split():
-                _pin(int(child), {1}, with_children=True)
-
-
 def _step(c: httpx.Client, sid: str) -> int | None:
     return c.get(f"/sequences/{sid}").json()["progress"].get("step")
 
@@ -143,13 +113,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--max-s", type=float, default=120.0, help="wall-time cap per batch")
     ap.add_argument("--train-s", type=float, default=90.0, help="budget of the job under load")
     ap.add_argument("--pin-cores", action="store_true",
-                    help="API on core 0, worker on core 1 (Linux)")
+                    help="worker on core 1, API on the others (FOURDEFORM_WORKER_CPUS=1)")
     args = ap.parse_args(argv)
 
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
     data = tempfile.mkdtemp(prefix="fourdeform-load-")
     env = dict(os.environ, FOURDEFORM_DATA_DIR=data)
+    if args.pin_cores:
+        if len(os.sched_getaffinity(0)) < 2:
+            raise SystemExit("--pin-cores needs at least two cores")
+        env["FOURDEFORM_WORKER_CPUS"] = "1"
     log = open(os.path.join(data, "service.log"), "w")  # noqa: SIM115 (lives as long as the server)
     server = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
                                "--data-dir", data], env=env, start_new_session=True,
@@ -166,8 +140,6 @@ def main(argv: list[str] | None = None) -> None:
                 if time.time() > deadline:
                     raise SystemExit("the service did not start")
                 time.sleep(0.3)
-            if args.pin_cores:
-                _pin_service(server.pid)
             ready = _upload(c, 0.3, 8.0)
             _wait(c, ready, {"ready"}, 300)
             busy = _upload(c, 0.5, args.train_s)
@@ -208,7 +180,7 @@ def main(argv: list[str] | None = None) -> None:
     base = results["GET /healthz (baseline)"]["p50"]
     print(f"embedded service on loopback, frames of a 6,146-vertex mesh, "
           f"{args.concurrency} concurrent clients, "
-          f"{'API on core 0 and worker on core 1, ' if args.pin_cores else ''}"
+          f"{'worker on core 1 and API on the others, ' if args.pin_cores else ''}"
           f"while sequence {busy[:8]} trained (status {after['status']}, "
           f"steps {step_before} → {after['progress'].get('step')} from before the "
           f"{load_s:.0f} s of load to 6 s after it)\n")
