@@ -244,12 +244,14 @@ def _continuity(net: FourDeformNet, at: Rows, durations: Tensor) -> Tensor | Non
     if not bool(inner.any()):
         return None
     x, pair = at.x[inner], at.pair[inner]
+    n = len(x)
+    # One pass through V: pair k at s = 1 and pair k+1 at s = 0 on the same points.
+    v = net.v(torch.cat([x, x]), torch.cat([torch.ones(n), torch.zeros(n)]),
+              net.pair_code(torch.cat([pair, pair + 1])))
     d_end, d_start = durations[pair], durations[pair + 1]
     mean = 0.5 * (d_end + d_start)
-    v_end = net.v(x, torch.ones(len(x)), net.pair_code(pair)) * (mean / d_end).unsqueeze(-1)
-    v_start = net.v(x, torch.zeros(len(x)), net.pair_code(pair + 1)) * \
-        (mean / d_start).unsqueeze(-1)
-    return L.continuity_loss(v_end, v_start)
+    return L.continuity_loss(v[:n] * (mean / d_end).unsqueeze(-1),
+                             v[n:] * (mean / d_start).unsqueeze(-1))
 
 
 def _phi_on_blocks(net: FourDeformNet, blocks: dict[str, tuple[Rows, Tensor]]
