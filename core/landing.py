@@ -8,9 +8,12 @@ keyframe times, so the flow's end point is corrected: for pair p the residuals
     r_i = target_i − Φ_p(source_i)        (forward, anchored at the source points)
     r'_i = source_i − Φ_p⁻¹(target_i)     (backward, anchored at the target points)
 
-are measured once when training ends, spread to any point x as an inverse-distance mean of
-the anchors near it (exact at an anchor, fading to zero beyond a radius of the nearest one),
-and blended in along the pair: a point leaving keyframe k is moved by Φ(x, s) + s·R(x). This departs from the paper (its
+are measured once when training ends and spread to any point x, then blended in along the
+pair: a point leaving keyframe k is moved by Φ(x, s) + s·R(x). Where the keyframe is a mesh,
+the residuals are first spread over all its vertices by biharmonic interpolation along the
+surface (``on_mesh``: smooth, exact at the matches, and blind to an arm that passes near the
+torso); any point is then given the inverse-distance mean of the anchors near it (exact at
+an anchor, fading to zero beyond a radius of the nearest match). This departs from the paper (its
 output is the flow alone); ``ShapeModel.landing = {}`` turns it off, and the quality benchmark
 reports both. Estimated anchors whose residual is far beyond the typical one (a wrong match
 the flow rightly ignored) are dropped rather than obeyed.
@@ -21,11 +24,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import robust_laplacian
+import scipy.sparse as sp
 import torch
+from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 from torch import Tensor
 
 MAX_ANCHORS = 20_000
+MAX_MESH_VERTICES = 50_000   # above: the matches alone as anchors (40k vertices: 4 s, 0.2 GB)
 NEIGHBOURS = 4
 OUTLIER_FACTOR = 4.0   # × the median residual: an estimated match beyond it is not obeyed
 
@@ -81,10 +89,15 @@ class PairLanding:
                            float(p["radius"]))
 
 
+Mesh = tuple[np.ndarray, np.ndarray]  # (vertices, faces), normalised coordinates
+
+
 def fit_pair(source: np.ndarray, target: np.ndarray, carried: np.ndarray,
-             returned: np.ndarray, estimated: bool = False) -> PairLanding:
+             returned: np.ndarray, estimated: bool = False, source_mesh: Mesh | None = None,
+             target_mesh: Mesh | None = None) -> PairLanding:
     """Residuals of one pair from its matches (source[i] ↔ target[i], normalised) and where
-    the flow takes them (``carried`` = Φ(source), ``returned`` = Φ⁻¹(target)).
+    the flow takes them (``carried`` = Φ(source), ``returned`` = Φ⁻¹(target)). Keyframes
+    given as meshes get the residuals spread over their vertices (``on_mesh``).
 
     Given matches are the caller's truth and all obeyed (the flow's largest misses are real
     ones: hands, feet). Estimated ones can be wrong, and one whose residual is far beyond
@@ -92,8 +105,71 @@ def fit_pair(source: np.ndarray, target: np.ndarray, carried: np.ndarray,
     """
     fwd, bwd = target - carried, source - returned
     keep = _typical(fwd) & _typical(bwd) if estimated else np.ones(len(source), bool)
-    spacing = _spacing(source[keep])
-    return PairLanding(source[keep], fwd[keep], target[keep], bwd[keep], 3.0 * spacing)
+    # The fade radius follows the matches' spacing, not the vertices': a point off the
+    # surface (a scan's) is corrected as far out as before.
+    radius = 3.0 * _spacing(source[keep])
+    f_at, f_res = on_mesh(source_mesh, source[keep], fwd[keep])
+    b_at, b_res = on_mesh(target_mesh, target[keep], bwd[keep])
+    return PairLanding(f_at, f_res, b_at, b_res, radius)
+
+
+def on_mesh(mesh: Mesh | None, at: np.ndarray, residual: np.ndarray,
+            reach: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Anchors and residuals spread over a mesh's vertices by biharmonic interpolation.
+
+    The residual field r minimises ∫‖Δr‖² over the surface (cotangent Laplacian, lumped
+    mass) with r fixed at the matched vertices: the smoothest field that is exact at every
+    match, spread along the surface rather than through space. Measured on a 13k-vertex
+    mocap pair with 10% of the true matches (120 s, ``bench.landing``): every vertex carried
+    to the next keyframe 0.58 cm RMSE from its truth, against 1.45 cm with the matches alone
+    as inverse-distance anchors (harmonic ∫‖∇r‖² interpolation, tried once: 0.91 cm). Only
+    vertices within ``reach`` × the local spacing of the matches (their nearest match's
+    distance to its fourth nearest) are returned: beyond that the field would be an
+    extrapolation (the rest of a body matched to a partial shape), and the correction fades
+    there as it always did. The spacing is local because matches drawn from a mesh's
+    vertices are as uneven as they are: one radius for the whole mesh (3 × the median
+    nearest-match distance) dropped much of the coarse torso and left the pair above at 1.07 cm. Anchors
+    that are not vertices of ``mesh``, or a mesh too large to solve cheaply, keep the
+    matches as they are.
+    """
+    if mesh is None or len(at) == 0 or len(mesh[0]) > MAX_MESH_VERTICES:
+        return at, residual
+    verts, faces = np.ascontiguousarray(mesh[0], np.float64), np.asarray(mesh[1], np.int64)
+    dist, vid = cKDTree(verts).query(at)
+    if dist.max() > 1e-5 * (np.ptp(verts, axis=0).max() + 1e-12):
+        return at, residual
+    n = len(verts)
+    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
+                  & (faces[:, 0] != faces[:, 2])]
+    if len(faces) == 0:
+        return at, residual
+    lap, mass = robust_laplacian.mesh_laplacian(verts, np.ascontiguousarray(faces))
+    m = np.asarray(mass.diagonal(), np.float64)
+    inv_mass = sp.diags(1.0 / np.maximum(m, 1e-12 * max(m.max(), 1e-30)))
+    q = (lap.T @ inv_mass @ lap).tocsr()
+    edges = sp.coo_matrix((np.ones(3 * len(faces)), (faces.ravel(),
+                                                     np.roll(faces, 1, axis=1).ravel())),
+                          shape=(n, n))
+    _, comp = connected_components(edges, directed=False)
+    fixed = np.zeros(n, bool)
+    fixed[vid] = True
+    value = np.zeros((n, 3))
+    value[vid] = residual   # a vertex matched twice keeps one of its residuals
+    solved = np.isin(comp, np.unique(comp[vid]))   # components that hold a match
+    free = solved & ~fixed
+    if free.any():
+        value[free] = splu(q[free][:, free].tocsc()).solve(
+            -(q[free][:, fixed] @ value[fixed]))
+    anchors = np.unique(at, axis=0)
+    if len(anchors) > 1:
+        tree = cKDTree(anchors)
+        own = tree.query(anchors, min(5, len(anchors)))[0][:, -1]
+        dist, nearest = tree.query(verts)
+        keep = solved & ((dist <= reach * own[nearest]) | fixed)
+    else:
+        keep = solved   # one match: nothing to measure a spacing by
+    return verts[keep], value[keep]
+    return verts[keep], value[keep]
 
 
 def subsample(n: int, seed: int = 0) -> np.ndarray:

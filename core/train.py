@@ -282,8 +282,15 @@ def fit_landing(model: ShapeModel, pairs: list[PairData],
                                            tgt.numpy().astype(np.float64),
                                            carried.numpy().astype(np.float64),
                                            returned.numpy().astype(np.float64),
-                                           estimated=pair.index in estimated)
+                                           estimated=pair.index in estimated,
+                                           source_mesh=_normalised_mesh(model, pair.index),
+                                           target_mesh=_normalised_mesh(model, pair.index + 1))
     return out
+
+
+def _normalised_mesh(model: ShapeModel, k: int) -> landing.Mesh | None:
+    kf = model.keyframes[k]
+    return (model.normalisation.forward(kf.vertices), kf.faces) if kf.is_mesh else None
 
 
 def _finite_grads(net: torch.nn.Module) -> bool:

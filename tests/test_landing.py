@@ -2,12 +2,14 @@
 
 import numpy as np
 import torch
+import trimesh
+from scipy.spatial import cKDTree
 
 from core import artifact
 from core.advect import advect
 from core.config import TrainConfig
 from core.keyframes import Keyframe, Normalisation
-from core.landing import PairLanding, fit_pair
+from core.landing import PairLanding, fit_pair, on_mesh
 from core.model import FourDeformNet, ShapeModel, Timeline
 from core.sampling import PairData
 from core.train import fit_landing
@@ -90,3 +92,90 @@ def test_landing_survives_the_artifact_and_old_models_load_without_it():
     model.landing = {}
     assert artifact.loads(artifact.dumps(model)).landing == {}
     assert isinstance(back.landing[0], PairLanding)
+
+
+def _hairpin(n_along: int = 41, n_across: int = 5, gap: float = 0.04):
+    """A strip folded back on itself: two arms ``gap`` apart in space, 1 + π·gap/2 apart along
+    the surface at their tips, 2 at their roots. Returns vertices, faces and which arm."""
+    u = np.linspace(0.0, 1.0, n_along)
+    r = gap / 2
+    bend = np.linspace(0.0, np.pi, 7)[1:-1]
+    centre = np.concatenate([np.stack([u, np.zeros_like(u)], 1),
+                             np.stack([1 + r * np.sin(bend), r - r * np.cos(bend)], 1),
+                             np.stack([u[::-1], np.full_like(u, gap)], 1)])
+    arm = np.concatenate([np.zeros(n_along), np.full(len(bend), -1), np.ones(n_along)])
+    y = np.linspace(0.0, 0.2, n_across)
+    verts = np.array([[x, yy, z] for (x, z) in centre for yy in y])
+    arm = np.repeat(arm, n_across)
+    faces = []
+    for i in range(len(centre) - 1):
+        for j in range(n_across - 1):
+            a, b = i * n_across + j, (i + 1) * n_across + j
+            faces += [[a, b, a + 1], [a + 1, b, b + 1]]
+    return verts, np.array(faces), arm
+
+
+def test_residuals_spread_along_the_surface_not_across_a_gap():
+    # An arm that passes near the torso: Euclidean neighbours mix the two arms' residuals,
+    # the surface does not (the bend is far along it).
+    verts, faces, arm = _hairpin()
+    residual = np.where(arm[:, None] == 0, [0.1, 0.0, 0.0], [-0.1, 0.0, 0.0])
+    on_arm = np.flatnonzero(arm >= 0)
+    anchors = on_arm[::3]
+    at, res = on_mesh((verts, faces), verts[anchors], residual[anchors])
+    assert len(at) == len(verts)
+    spread = dict(zip(map(tuple, np.round(at, 9)), res))
+    free = np.setdiff1d(on_arm, anchors)
+    # Away from the bend, every free vertex takes its own arm's residual.
+    inner = free[np.abs(verts[free, 0] - 0.5) < 0.35]
+    got = np.array([spread[tuple(np.round(verts[i], 9))] for i in inner])
+    np.testing.assert_allclose(got, residual[inner], atol=1e-3)
+    # The matches alone (what a cloud gets) mix the arms there.
+    sparse = PairLanding(verts[anchors], residual[anchors], verts[anchors], residual[anchors],
+                         1.0)
+    mixed = sparse.field(verts[inner], forward=True)
+    assert np.abs(mixed - residual[inner]).max() > 0.02
+
+
+def test_a_constant_residual_spreads_exactly_and_components_without_a_match_are_left_out():
+    a = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    b = trimesh.creation.icosphere(subdivisions=1, radius=0.1)
+    verts = np.concatenate([a.vertices, b.vertices + [1.0, 0.0, 0.0]])
+    faces = np.concatenate([a.faces, b.faces + len(a.vertices)])
+    anchors = np.arange(0, len(a.vertices), 10)
+    at, res = on_mesh((verts, faces), verts[anchors], np.tile(SHIFT, (len(anchors), 1)))
+    np.testing.assert_allclose(at, a.vertices)            # the unmatched sphere is left out
+    np.testing.assert_allclose(res, np.tile(SHIFT, (len(at), 1)), atol=1e-9)
+    # Anchors that are not vertices of the mesh keep the matches as they are.
+    off = verts[anchors] + 0.01
+    at, res = on_mesh((verts, faces), off, np.tile(SHIFT, (len(anchors), 1)))
+    np.testing.assert_array_equal(at, off)
+
+
+def test_a_mesh_keyframe_lands_every_vertex_from_a_tenth_of_its_matches():
+    net = FourDeformNet(2, TrainConfig())
+    with torch.no_grad():
+        net.velocity.linears[-1].weight.zero_()
+        net.velocity.linears[-1].bias.zero_()
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    kfs = [Keyframe(m.vertices, m.faces), Keyframe(m.vertices + SHIFT, m.faces)]
+    model = ShapeModel(net, Timeline(np.array([0.0, 2.0])), Normalisation(np.zeros(3), 1.0),
+                       kfs, TrainConfig())
+    model.landing = fit_landing(model, _matches(model, np.arange(0, len(m.vertices), 10)))
+    assert len(model.landing[0].forward_at) == len(m.vertices)
+    landed = advect(model, m.vertices, 0.0, 2.0)
+    assert np.abs(landed - (m.vertices + SHIFT)).max() < 1e-5
+    back = advect(model, m.vertices + SHIFT, 2.0, 0.0)
+    assert np.abs(back - m.vertices).max() < 1e-5
+
+
+def test_residuals_are_not_extrapolated_beyond_the_reach_of_the_matches():
+    # A body matched to a partial shape: the unmatched part keeps the old fade, not a guess.
+    verts, faces, _ = _hairpin(gap=0.5)
+    first_half = np.flatnonzero((verts[:, 0] < 0.3) & (verts[:, 2] < 0.01))
+    anchors = first_half[::2]
+    res = np.tile(SHIFT, (len(anchors), 1))
+    at, _ = on_mesh((verts, faces), verts[anchors], res)
+    assert 0.3 < np.max(at[:, 0]) < 0.6        # a few match spacings past the last one
+    assert np.all(at[:, 2] < 0.01)             # nothing of the bend or the other arm
+    assert len(on_mesh((verts, faces), verts[anchors], res, reach=np.inf)[0]) == len(verts)
