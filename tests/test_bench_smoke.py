@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-from bench import clouds, correspondence, load, quality, speed
+from bench import clouds, correspondence, landing, load, quality, speed
 
 
 def test_speed_benchmark_runs(capsys):
@@ -50,6 +50,14 @@ def test_quality_benchmark_runs_and_draws_its_picture(shared_data, capsys, tmp_p
                   "--budget", "2", "--resolution", "32", "--pictures", str(tmp_path)])
     assert "ours (advected)" in capsys.readouterr().out
     assert (tmp_path / "pair.png").stat().st_size > 10_000
+
+
+def test_landing_benchmark_scores_the_three_outputs(shared_data, capsys):
+    landing.main(["--data", str(shared_data / "human-5k"), "--scenarios", "pair",
+                  "--budget", "2"])
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| pair")]
+    assert [r.split("|")[2].strip() for r in rows] == [
+        "flow alone", "landing, matches as anchors", "landing along the mesh (default)"]
 
 
 def test_extrapolation_baselines_and_the_frames_they_are_scored_at():
