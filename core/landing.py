@@ -128,21 +128,36 @@ def on_mesh(mesh: Mesh | None, at: np.ndarray, residual: np.ndarray,
     extrapolation (the rest of a body matched to a partial shape), and the correction fades
     there as it always did. The spacing is local because matches drawn from a mesh's
     vertices are as uneven as they are: one radius for the whole mesh (3 × the median
-    nearest-match distance) dropped much of the coarse torso and left the pair above at 1.07 cm. Anchors
-    that are not vertices of ``mesh``, or a mesh too large to solve cheaply, keep the
-    matches as they are.
+    nearest-match distance) dropped much of the coarse torso and left the pair above at
+    1.07 cm. Anchors that are not vertices of ``mesh``, a mesh too large to solve cheaply, or
+    one whose operator cannot be solved keep the matches as they are: landing never fails a
+    training that has ended.
     """
     if mesh is None or len(at) == 0 or len(mesh[0]) > MAX_MESH_VERTICES:
         return at, residual
+    try:
+        spread = _biharmonic(mesh, at, residual, reach)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):   # e.g. a singular block
+        return at, residual
+    # Biharmonic interpolation overshoots its data a little, never tenfold: that would be a
+    # near-singular operator (a badly broken mesh), not a residual.
+    bound = 10.0 * (np.abs(residual).max() + 1e-12)
+    if spread is None or not np.isfinite(spread[1]).all() or np.abs(spread[1]).max() > bound:
+        return at, residual
+    return spread
+
+
+def _biharmonic(mesh: Mesh, at: np.ndarray, residual: np.ndarray, reach: float
+                ) -> tuple[np.ndarray, np.ndarray] | None:
     verts, faces = np.ascontiguousarray(mesh[0], np.float64), np.asarray(mesh[1], np.int64)
     dist, vid = cKDTree(verts).query(at)
     if dist.max() > 1e-5 * (np.ptp(verts, axis=0).max() + 1e-12):
-        return at, residual
+        return None
     n = len(verts)
     faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
                   & (faces[:, 0] != faces[:, 2])]
     if len(faces) == 0:
-        return at, residual
+        return None
     lap, mass = robust_laplacian.mesh_laplacian(verts, np.ascontiguousarray(faces))
     m = np.asarray(mass.diagonal(), np.float64)
     inv_mass = sp.diags(1.0 / np.maximum(m, 1e-12 * max(m.max(), 1e-30)))
@@ -168,7 +183,6 @@ def on_mesh(mesh: Mesh | None, at: np.ndarray, residual: np.ndarray,
         keep = solved & ((dist <= reach * own[nearest]) | fixed)
     else:
         keep = solved   # one match: nothing to measure a spacing by
-    return verts[keep], value[keep]
     return verts[keep], value[keep]
 
 

@@ -179,3 +179,18 @@ def test_residuals_are_not_extrapolated_beyond_the_reach_of_the_matches():
     assert 0.3 < np.max(at[:, 0]) < 0.6        # a few match spacings past the last one
     assert np.all(at[:, 2] < 0.01)             # nothing of the bend or the other arm
     assert len(on_mesh((verts, faces), verts[anchors], res, reach=np.inf)[0]) == len(verts)
+
+
+def test_a_mesh_whose_operator_cannot_be_solved_keeps_the_matches(monkeypatch):
+    import core.landing as landing
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    at, res = m.vertices[::10], np.tile(SHIFT, (len(m.vertices[::10]), 1))
+
+    def singular(*_):
+        raise RuntimeError("Factor is exactly singular")
+
+    monkeypatch.setattr(landing, "_biharmonic", singular)
+    got = on_mesh((m.vertices, m.faces), at, res)
+    np.testing.assert_array_equal(got[0], at)
+    monkeypatch.setattr(landing, "_biharmonic", lambda *_: (m.vertices, 1e3 * m.vertices))
+    np.testing.assert_array_equal(on_mesh((m.vertices, m.faces), at, res)[0], at)
