@@ -2,9 +2,12 @@
 
     python -m bench.landing --data ../shared/data/human-13k [--scenarios pair,large]
                             [--budget 120] [--fraction 0.1] [--seed 0]
+                            [--correspondences truth|estimated]
 
 Each scenario (a single pair of ``bench.quality``'s) is trained once with ``--fraction`` of
-the true matches; then the same model is scored three ways: the flow alone (the paper's
+the true matches, or with matches the service estimates (``estimated``: the estimate is
+repeated after training, with the same seed, to score the old spreading on it); then the
+same model is scored three ways: the flow alone (the paper's
 output), landing with the matches alone as inverse-distance anchors (``fit_pair`` without
 meshes, the spreading before 2026-12-16), and landing spread along the mesh (the default,
 ``core.landing.on_mesh``). Columns: every source vertex carried to the last keyframe, RMSE
@@ -24,6 +27,7 @@ import torch
 from bench.quality import Scenario, load
 from core.advect import advect_normalised
 from core.config import TrainConfig
+from core.correspondence import estimate_correspondence
 from core.frames import frame_at
 from core.keyframes import Keyframe, Sequence, subsample_correspondence
 from core.landing import fit_pair
@@ -50,11 +54,16 @@ def score(model, sc: Scenario) -> dict[str, float]:
     return out
 
 
-def run(sc: Scenario, budget: float, fraction: float, seed: int) -> dict[str, dict]:
-    rng = np.random.default_rng(seed)
-    corr = subsample_correspondence(sc.truth[0], fraction, rng)
+def run(sc: Scenario, budget: float, fraction: float, seed: int,
+        matches: str = "truth") -> dict[str, dict]:
     kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
-    model = train(Sequence(kfs, sc.key_times, [corr]),
+    if matches == "estimated":
+        given = None
+        corr = estimate_correspondence(kfs[0], kfs[1], seed=seed)  # what training estimates
+    else:
+        given = corr = subsample_correspondence(sc.truth[0], fraction,
+                                                np.random.default_rng(seed))
+    model = train(Sequence(kfs, sc.key_times, [given]),
                   TrainConfig(budget_s=budget, steps=100000, seed=seed)).model
     norm, (t0, t1) = model.normalisation, (float(sc.key_times[0]), float(sc.key_times[-1]))
     src = norm.forward(sc.keyframes[0])[corr.source]
@@ -64,7 +73,7 @@ def run(sc: Scenario, budget: float, fraction: float, seed: int) -> dict[str, di
     moved = advect_normalised(model, as_t(src), t0, t1, land=False).numpy().astype(np.float64)
     back = advect_normalised(model, as_t(tgt), t1, t0, land=False).numpy().astype(np.float64)
     rows = {"flow alone": score(model, sc)}
-    model.landing = {0: fit_pair(src, tgt, moved, back)}
+    model.landing = {0: fit_pair(src, tgt, moved, back, estimated=matches == "estimated")}
     rows["landing, matches as anchors"] = score(model, sc)
     model.landing = landed
     rows["landing along the mesh (default)"] = score(model, sc)
@@ -78,6 +87,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--budget", type=float, default=120.0)
     ap.add_argument("--fraction", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--correspondences", choices=["truth", "estimated"], default="truth")
     args = ap.parse_args(argv)
     if not args.data.exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
@@ -89,7 +99,8 @@ def main(argv: list[str] | None = None) -> None:
         sc = load(args.data, name)
         if len(sc.keyframes) != 2:
             raise SystemExit(f"{name}: bench.landing scores single pairs only")
-        for output, r in run(sc, args.budget, args.fraction, args.seed).items():
+        for output, r in run(sc, args.budget, args.fraction, args.seed,
+                             args.correspondences).items():
             print(f"| {name} | {output} | {r['key']:.2f} | {r['sa']:.3f} "
                   f"| {fmt(r, 'rmse', '.2f')} | {fmt(r, 'cd', '.2f')} |", flush=True)
 
