@@ -5,9 +5,9 @@
                             [--correspondences truth|estimated]
 
 Each scenario (a single pair of ``bench.quality``'s) is trained once with ``--fraction`` of
-the true matches, or with matches the service estimates (``estimated``: the estimate is
-repeated after training, with the same seed, to score the old spreading on it); then the
-same model is scored three ways: the flow alone (the paper's
+the true matches, or with matches the service estimates (``estimated``: training estimates
+its own; the old spreading is scored on a second estimate by the same estimator and seed);
+then the same model is scored three ways: the flow alone (the paper's
 output), landing with the matches alone as inverse-distance anchors (``fit_pair`` without
 meshes, the spreading before 2026-12-16), and landing spread along the mesh (the default,
 ``core.landing.on_mesh``). Columns: every source vertex carried to the last keyframe, RMSE
@@ -59,7 +59,7 @@ def run(sc: Scenario, budget: float, fraction: float, seed: int,
     kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
     if matches == "estimated":
         given = None
-        corr = estimate_correspondence(kfs[0], kfs[1], seed=seed)  # what training estimates
+        corr = estimate_correspondence(kfs[0], kfs[1], seed=seed)  # as training does
     else:
         given = corr = subsample_correspondence(sc.truth[0], fraction,
                                                 np.random.default_rng(seed))
