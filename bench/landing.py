@@ -37,16 +37,16 @@ from core.train import train
 
 def score(model, sc: Scenario) -> dict[str, float]:
     t_end = float(sc.key_times[-1])
-    carried = lambda t: frame_at(model, t, "advected", source_keyframe=0).vertices  # noqa: E731
-    truth = sc.truth[0]
-    end = carried(t_end)
-    out = {"key": 100 * rmse(end[truth.source], sc.keyframes[-1][truth.target])}
     times = sorted(set(sc.gt_times.tolist()) | set(sc.key_times.tolist())) \
         if len(sc.gt_times) else np.linspace(sc.key_times[0], t_end, 6).tolist()
-    out["sa"] = 10 * surface_area_std([surface_area(carried(float(t)), sc.faces[0])
-                                       for t in times])
+    # The source mesh carried to every time scored, each frame computed once.
+    carried = {float(t): frame_at(model, float(t), "advected", source_keyframe=0).vertices
+               for t in times}
+    truth = sc.truth[0]
+    out = {"key": 100 * rmse(carried[t_end][truth.source], sc.keyframes[-1][truth.target])}
+    out["sa"] = 10 * surface_area_std([surface_area(v, sc.faces[0]) for v in carried.values()])
     if len(sc.gt_times):
-        frames = [(carried(float(t)), g) for t, g in zip(sc.gt_times, sc.gt_verts)]
+        frames = [(carried[float(t)], g) for t, g in zip(sc.gt_times, sc.gt_verts)]
         out["rmse"] = 100 * float(np.mean([rmse(v, g) for v, g in frames]))
         out["cd"] = 1e4 * float(np.mean([mesh_chamfer_hausdorff(v, sc.faces[0], g,
                                                                 sc.faces[0])[0]

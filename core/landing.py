@@ -173,8 +173,8 @@ def _biharmonic(mesh: Mesh, at: np.ndarray, residual: np.ndarray, reach: float
     solved = np.isin(comp, np.unique(comp[vid]))   # components that hold a match
     free = solved & ~fixed
     if free.any():
-        value[free] = splu(q[free][:, free].tocsc()).solve(
-            -(q[free][:, fixed] @ value[fixed]))
+        rows = q[free]
+        value[free] = splu(rows[:, free].tocsc()).solve(-(rows[:, fixed] @ value[fixed]))
     anchors = np.unique(at, axis=0)
     if len(anchors) > 1:
         tree = cKDTree(anchors)
