@@ -79,16 +79,15 @@ class FourDeformNet(nn.Module):
     def phi(self, x: Tensor, s: Tensor, code: Tensor) -> Tensor:
         return self.implicit(self._inputs(x, s, code)).squeeze(-1)
 
-    def phi_with_grad(self, x: Tensor, s: Tensor, code: Tensor,
-                      create_graph: bool = True) -> tuple[Tensor, Tensor, Tensor]:
-        """φ, ∇xφ (N, 3) and ∂sφ (N,). Reverse mode: for a scalar field one backward pass
-        gives all four derivatives, cheaper here than four forward tangents."""
-        inp = self._inputs(x, s, code)
-        if not inp.requires_grad:
-            inp.requires_grad_(True)
-        phi = self.implicit(inp)
-        (grad,) = torch.autograd.grad(phi.sum(), inp, create_graph=create_graph)
-        return phi.squeeze(-1), grad[:, :3], grad[:, 3] * self.time_scale
+    def phi_with_grad(self, x: Tensor, s: Tensor, code: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """φ, ∇xφ (N, 3) and ∂sφ (N,), differentiable with respect to the parameters.
+
+        One reverse sweep gives all four derivatives of a scalar field, cheaper here than
+        four forward tangents; it is written out as plain operations
+        (``DerivativeMLP.value_and_input_grad``) so that training needs no double backward.
+        """
+        phi, grad = self.implicit.value_and_input_grad(self._inputs(x, s, code))
+        return phi, grad[:, :3], grad[:, 3] * self.time_scale
 
     def v(self, x: Tensor, s: Tensor, code: Tensor) -> Tensor:
         return self.velocity(self._inputs(x, s, code))

@@ -35,6 +35,29 @@ def test_implicit_jet_matches_autograd_gradient_including_time():
     torch.testing.assert_close(jet.grad[:, 0, :], grad[:, :4])
 
 
+def test_written_out_gradient_matches_autograd_and_trains_like_double_backward():
+    net = implicit_field(4, 16, 3, beta=20.0, init_radius=0.5).double()
+    with torch.no_grad():
+        net.linears[0].weight[:, 3:].normal_(0, 0.5)
+    x = _inputs().requires_grad_(True)
+    value, grad = net.value_and_input_grad(x)
+    (reference,) = torch.autograd.grad(net(x).sum(), x, create_graph=True)
+    torch.testing.assert_close(value, net(x).squeeze(-1))
+    torch.testing.assert_close(grad, reference)
+
+    # An eikonal-style loss on the gradient: its parameter gradients (a second derivative of
+    # the net) are those that double backward through autograd.grad gives.
+    def parameter_grads(g):
+        loss = ((g[:, :3].norm(dim=-1) - 1.0) ** 2).mean() + g[:, 3].pow(2).mean()
+        return torch.autograd.grad(loss, list(net.parameters()), retain_graph=True,
+                                   allow_unused=True)
+
+    ours, theirs = parameter_grads(grad), parameter_grads(reference)
+    assert ours[-1] is None and theirs[-1] is None  # the last bias does not move the gradient
+    for a, b in zip(ours[:-1], theirs[:-1]):
+        torch.testing.assert_close(a, b)
+
+
 def test_geometric_init_is_a_sphere_for_any_time_and_code():
     torch.manual_seed(3)
     net = implicit_field(4, 64, 4, beta=100.0, init_radius=0.5)
