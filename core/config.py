@@ -30,8 +30,9 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Weights of the total loss. The coupling terms (surface_flow, level_set, stretching)
-    tie φ to V and are ramped in during the joint phase (``objective.COUPLED_TERMS``)."""
+    """Weights of the total loss. The coupling terms (surface_flow, level_set, stretching,
+    normals_flow) tie φ to V and are ramped in during the joint phase
+    (``objective.COUPLED_TERMS``)."""
 
     matching: float = 200.0          # ‖Φ(x_k) − y_{k+1}‖² on corresponded points
     smoothness: float = 0.5          # ‖(−αΔ + I)V‖²
@@ -43,6 +44,7 @@ class LossWeights:
     surface: float = 100.0           # |φ| on keyframe samples
     surface_flow: float = 100.0      # |φ| on source samples carried by the flow
     normals: float = 10.0            # 1 − cos(∇φ, n) where normals are known
+    normals_flow: float = 10.0       # the same on the flow's levels, normals carried by ∇V
     eikonal: float = 10.0            # (‖∇φ‖ − 1)² on near-surface and box samples
     surface_area: float = 1.0        # exp(−a|φ|) on box samples (minimal area)
     distance: float = 100.0          # truncated unsigned distance on box samples at keyframes

@@ -226,12 +226,35 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
             torch.cat([dphi_ds[k] for k in levels]), torch.cat(flow.v), torch.cat(flow.jac),
             cfg.level_set_lambda)
         eik_grads += [grad[k][near] for k in later]
+        if batch.src_normals is not None and cfg.weights.normals_flow > 0:
+            out["normals_flow"] = L.normal_loss(torch.cat([grad[k][src] for k in later]),
+                                                _carried_normals(flow, batch.src_normals, src))
         if train_velocity:
             jac_on = torch.cat([j[on] for j in flow.jac[:-1]])
             normals_on = torch.cat([grad[k][on] for k in levels[:-1]]).detach()
             out["stretching"] = L.stretching_loss(jac_on, normals_on, cfg.stretching_step)
     out["eikonal"] = L.eikonal_loss(torch.cat(eik_grads))
     return out
+
+
+def _carried_normals(flow: Flow, normals: Tensor, rows: slice) -> Tensor:
+    """Keyframe normals carried along the flow to every later level, stacked like them.
+
+    A surface moved by V turns its normals by the inverse transpose of the deformation
+    gradient: dn/ds = A n with A = −∇Vᵀ, then renormalised. Each step is the implicit
+    midpoint (Cayley) step n ← (I − hA/2)⁻¹(I + hA/2) n with A from the mean Jacobian of
+    its two ends, exact in length for the rotating part, where an explicit step would tilt
+    normals towards the plane of rotation at every step. Detached: they supervise φ's
+    orientation at the in-between levels.
+    """
+    n, h, out = normals.detach(), 1.0 / (len(flow.levels) - 1), []
+    eye = torch.eye(3)
+    for j in range(len(flow.levels) - 1):
+        a = -0.5 * (flow.jac[j][rows] + flow.jac[j + 1][rows]).detach().transpose(1, 2)
+        rhs = n + 0.5 * h * (a @ n.unsqueeze(-1)).squeeze(-1)
+        n = L.unit(torch.linalg.solve(eye - 0.5 * h * a, rhs))
+        out.append(n)
+    return torch.cat(out)
 
 
 def _continuity(net: FourDeformNet, at: Rows, durations: Tensor) -> Tensor | None:
@@ -264,7 +287,7 @@ def _phi_on_blocks(net: FourDeformNet, blocks: dict[str, tuple[Rows, Tensor]]
     return tuple(dict(zip(blocks, torch.split(t, sizes))) for t in (phi, grad, dphi_ds))
 
 
-COUPLED_TERMS = ("surface_flow", "level_set", "stretching")
+COUPLED_TERMS = ("surface_flow", "level_set", "stretching", "normals_flow")
 
 
 def total_loss(terms: dict[str, Tensor], cfg: TrainConfig, coupling: float) -> Tensor:

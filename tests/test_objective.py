@@ -8,7 +8,7 @@ from core import losses as L
 from core.config import TrainConfig
 from core.keyframes import Keyframe, PairCorrespondence
 from core.model import FourDeformNet
-from core.objective import draw_batch, step_losses
+from core.objective import Flow, _carried_normals, draw_batch, step_losses
 from core.sampling import pair_data, surface_pool
 
 
@@ -47,7 +47,35 @@ def test_each_sdf_term_is_taken_on_its_own_block_of_rows():
     torch.testing.assert_close(terms["distance"].detach(),
                                L.distance_loss(key, batch.key_box_dist, cfg.distance_truncation),
                                rtol=1e-5, atol=1e-7)
-    assert {"matching", "surface_flow", "level_set", "stretching", "eikonal"} <= set(terms)
+    assert {"matching", "surface_flow", "level_set", "stretching", "eikonal",
+            "normals_flow"} <= set(terms)
+
+
+def _constant_gradient_flow(jac: torch.Tensor, n_rows: int, steps: int) -> Flow:
+    j = jac.expand(n_rows, 3, 3)
+    return Flow([torch.zeros(n_rows, 3)] * (steps + 1), [k / steps for k in range(steps + 1)],
+                [torch.zeros(n_rows, 3)] * (steps + 1), [j] * (steps + 1))
+
+
+def test_carried_normals_turn_with_a_rotation_and_follow_a_stretch_by_the_inverse_transpose():
+    steps = 32
+    # V = ω × x with |ω| = π/2 about z: every normal turns a quarter turn by s = 1.
+    w = torch.pi / 2
+    spin = torch.tensor([[0.0, -w, 0.0], [w, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    n0 = L.unit(torch.tensor([[1.0, 0.0, 0.0], [1.0, 1.0, 0.5]]))
+    carried = _carried_normals(_constant_gradient_flow(spin, 2, steps), n0, slice(None))
+    assert carried.shape == (2 * steps, 3)  # every later level, stacked like the levels
+    angle = torch.tensor(w)
+    rot = torch.tensor([[torch.cos(angle), -torch.sin(angle), 0.0],
+                        [torch.sin(angle), torch.cos(angle), 0.0], [0.0, 0.0, 1.0]])
+    torch.testing.assert_close(carried[-2:], n0 @ rot.T, atol=5e-3, rtol=0)
+    # V = (a·x, 0, 0) stretches x by e^a: the plane x = y tilts, its normal goes to (1, e^a).
+    a = 0.7
+    stretch = torch.diag(torch.tensor([a, 0.0, 0.0]))
+    n0 = L.unit(torch.tensor([[1.0, 1.0, 0.0]]))
+    carried = _carried_normals(_constant_gradient_flow(stretch, 1, steps), n0, slice(None))
+    expected = L.unit(torch.tensor([[1.0, float(np.exp(a)), 0.0]]))
+    torch.testing.assert_close(carried[-1:], expected, atol=5e-3, rtol=0)
 
 
 def _three_keyframes():
