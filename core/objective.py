@@ -39,6 +39,7 @@ class Batch:
     match_weight: Tensor
     src_surface: Rows
     src_normals: Tensor | None
+    src_from_mesh: Tensor     # (n_surf,) bool: the source sample's normal is a face normal
     src_near: Rows
     tgt_surface: Rows
     tgt_normals: Tensor | None
@@ -62,7 +63,8 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
         cfg.batch_matches, cfg.batch_surface, cfg.batch_near, cfg.batch_box_keyframe))
     # One list per Batch field, filled pair by pair and concatenated at the end.
     parts: dict[str, list] = {name: [] for name in (
-        "match", "match_target", "match_weight", "src_surface", "src_normals", "src_near",
+        "match", "match_target", "match_weight", "src_surface", "src_normals",
+        "src_from_mesh", "src_near",
         "tgt_surface", "tgt_normals", "tgt_near", "key_box", "key_box_s", "key_box_dist")}
     for p in pairs:
         for pool, side in ((p.source, 0.0), (p.target, 1.0)):
@@ -78,6 +80,8 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
             j = draw(len(pool), n_surf, gen)
             parts[f"{side}_surface"].append(tag(pool.points[j], p))
             parts[f"{side}_normals"].append(None if pool.normals is None else pool.normals[j])
+            if side == "src":
+                parts["src_from_mesh"].append(torch.full((len(j),), pool.from_mesh))
             k = draw(len(pool), n_near, gen)
             parts[f"{side}_near"].append(tag(near_samples(pool, k, gen), p))
     box_pairs = torch.tensor([p.index for p in pairs])[draw(len(pairs), cfg.batch_box, gen)]
@@ -226,9 +230,14 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
             torch.cat([dphi_ds[k] for k in levels]), torch.cat(flow.v), torch.cat(flow.jac),
             cfg.level_set_lambda)
         eik_grads += [grad[k][near] for k in later]
-        if batch.src_normals is not None and cfg.weights.normals_flow > 0:
-            out["normals_flow"] = L.normal_loss(torch.cat([grad[k][src] for k in later]),
-                                                _carried_normals(flow, batch.src_normals, src))
+        # Only where the keyframe's normals come from its faces: a cloud's estimated normals,
+        # carried by a flow built on estimated matches, pulled its points further off
+        # (README, *Normals along the flow*).
+        exact = torch.nonzero(batch.src_from_mesh).squeeze(-1)
+        if batch.src_normals is not None and cfg.weights.normals_flow > 0 and len(exact):
+            out["normals_flow"] = L.normal_loss(
+                torch.cat([grad[k][src][exact] for k in later]),
+                _carried_normals(flow, batch.src_normals[exact], exact + n_match))
         if train_velocity:
             jac_on = torch.cat([j[on] for j in flow.jac[:-1]])
             normals_on = torch.cat([grad[k][on] for k in levels[:-1]]).detach()
@@ -237,7 +246,7 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
     return out
 
 
-def _carried_normals(flow: Flow, normals: Tensor, rows: slice) -> Tensor:
+def _carried_normals(flow: Flow, normals: Tensor, rows: slice | Tensor) -> Tensor:
     """Keyframe normals carried along the flow to every later level, stacked like them.
 
     A surface moved by V turns its normals by the inverse transpose of the deformation

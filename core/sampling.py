@@ -24,6 +24,7 @@ class SurfacePool:
     normals: Tensor | None    # (P, 3) unit, or None when unknown
     sigma: Tensor             # (P,) near-sample spread
     tree: cKDTree             # over ``points``: unsigned distance to the keyframe
+    from_mesh: bool = False   # normals from faces (exact), not estimated from a cloud
 
     def distance(self, x: Tensor) -> Tensor:
         d, _ = self.tree.query(x.numpy())
@@ -64,7 +65,7 @@ def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) ->
     if normals is not None:
         normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     return SurfacePool(to(pts), None if normals is None else to(normals), to(sigma),
-                       cKDTree(pts))
+                       cKDTree(pts), from_mesh=kf.is_mesh)
 
 
 def _outward_sign(mesh: trimesh.Trimesh) -> float:

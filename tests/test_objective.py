@@ -51,6 +51,21 @@ def test_each_sdf_term_is_taken_on_its_own_block_of_rows():
             "normals_flow"} <= set(terms)
 
 
+def test_normals_along_the_flow_only_where_the_normals_come_from_faces():
+    cfg = TrainConfig()
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    v, n = np.asarray(m.vertices), np.asarray(m.vertex_normals)
+    clouds = [Keyframe(v, None, n), Keyframe(v + [0.2, 0, 0], None, n)]
+    rng = np.random.default_rng(0)
+    pools = [surface_pool(k, 500, cfg.near_knn, rng) for k in clouds]
+    idx = np.arange(100)
+    pairs = [pair_data(0, clouds[0], clouds[1], pools[0], pools[1], PairCorrespondence(idx, idx))]
+    batch = draw_batch(pairs, cfg, torch.tensor([-1.0] * 3), torch.tensor([1.0] * 3),
+                       torch.Generator().manual_seed(1))
+    terms = step_losses(FourDeformNet(2, cfg), batch, cfg, coupling=1.0, train_velocity=True)
+    assert "normals" in terms and "normals_flow" not in terms
+
+
 def _constant_gradient_flow(jac: torch.Tensor, n_rows: int, steps: int) -> Flow:
     j = jac.expand(n_rows, 3, 3)
     return Flow([torch.zeros(n_rows, 3)] * (steps + 1), [k / steps for k in range(steps + 1)],
