@@ -2,8 +2,9 @@
 
 Reads like the method section: corresponded and surface points of keyframe k are advected by V
 across the pair (s: 0 → 1); the matching loss pulls the corresponded ones onto their partners;
-φ must vanish on the keyframes and on everything the flow carries from them (that is what makes
-the in-between level sets follow V); the level-set residual ties ∂sφ to V along the way; V is
+φ must vanish on the keyframes and on everything the flow carries from them, its gradient
+along a mesh keyframe's normals turned by the flow (that is what makes the in-between level
+sets follow V); the level-set residual ties ∂sφ to V along the way; V is
 kept smooth, volume-preserving, undistorted and unstretched on the surface.
 """
 
