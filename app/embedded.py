@@ -74,12 +74,11 @@ def start_worker(concurrency: int = 1, cpus: set[int] | None = None) -> subproce
     cmd = [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
            "--loglevel", "WARNING", "--queues", "train", "--concurrency", str(concurrency),
            "--pool", "prefork"]
-    # Its own process group: stopping it reaches its pool processes and its reaper too.
-    proc = subprocess.Popen(cmd, env=dict(os.environ), start_new_session=True)
     if cpus:
-        # Before the interpreter has started any thread: every thread and child inherits it.
-        os.sched_setaffinity(proc.pid, cpus)
-    return proc
+        cmd = [sys.executable, "-m", "app.pinned_exec", ",".join(map(str, sorted(cpus))), "--",
+               *cmd]
+    # Its own process group: stopping it reaches its pool processes and its reaper too.
+    return subprocess.Popen(cmd, env=dict(os.environ), start_new_session=True)
 
 
 class WorkerSupervisor:

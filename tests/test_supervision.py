@@ -105,15 +105,16 @@ def test_a_worker_whose_pool_never_starts_its_job_is_stopped_and_the_job_survive
 
 
 def _serve_worker(serve_pid: int, timeout: float = 60) -> int:
-    """The Celery worker that ``fourdeform serve`` started (a child of the serve process)."""
+    """The Celery worker that ``fourdeform serve`` started (a child of the serve process),
+    once it runs Celery (a pinned one starts as ``app.pinned_exec`` and execs it)."""
     deadline = time.time() + timeout
     while time.time() < deadline:
         for pid in children(serve_pid):
             try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
             except OSError:
                 continue
-            if b"celery" in cmd and alive(pid):
+            if argv[1:3] == [b"-m", b"celery"] and alive(pid):
                 return pid
         time.sleep(0.2)
     raise AssertionError("serve started no worker")
@@ -190,6 +191,17 @@ def test_worker_cpus_parse_as_taskset_writes_them():
         split_cpus(str(max(available) + 1))
 
 
+def test_pinned_exec_runs_the_command_on_the_cpus_it_names():
+    cpu = max(os.sched_getaffinity(0))
+    out = subprocess.run([sys.executable, "-m", "app.pinned_exec", str(cpu), "--", sys.executable,
+                          "-c", "import os; print(sorted(os.sched_getaffinity(0)))"],
+                         cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert out.strip() == f"[{cpu}]"
+    bad = subprocess.run([sys.executable, "-m", "app.pinned_exec", str(cpu)], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "usage" in bad.stderr
+
+
 def _allowed_cpus(pid: int) -> str:
     status = Path(f"/proc/{pid}/status").read_text()
     return next(line.split(":")[1].strip() for line in status.splitlines()
@@ -202,6 +214,12 @@ def test_serve_puts_the_worker_on_its_cpus_and_the_api_on_the_others(tmp_path):
     with _embedded_serve(tmp_path, worker_cpus=str(cpus[-1])) as (serve, _port):
         worker = _serve_worker(serve.pid)
         assert _allowed_cpus(worker) == str(cpus[-1])
+        # Its pool process and reaper, forked later, inherit the set.
+        deadline = time.time() + 60
+        while not children(worker) and time.time() < deadline:
+            time.sleep(0.2)
+        assert children(worker)
+        assert all(_allowed_cpus(child) == str(cpus[-1]) for child in children(worker))
         if len(cpus) == 2:
             assert _allowed_cpus(serve.pid) == str(cpus[0])
     assert f"worker on [{cpus[-1]}]" in (tmp_path / "serve.log").read_text()
