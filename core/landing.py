@@ -24,13 +24,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import robust_laplacian
 import scipy.sparse as sp
 import torch
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 from torch import Tensor
+
+from .mesh_operators import laplacian_and_mass, usable_faces
 
 MAX_ANCHORS = 20_000
 MAX_MESH_VERTICES = 50_000   # above: the matches alone as anchors (40k vertices: 4 s, 0.2 GB)
@@ -93,8 +94,9 @@ Mesh = tuple[np.ndarray, np.ndarray]  # (vertices, faces), normalised coordinate
 
 
 def fit_pair(source: np.ndarray, target: np.ndarray, carried: np.ndarray,
-             returned: np.ndarray, estimated: bool = False, source_mesh: Mesh | None = None,
-             target_mesh: Mesh | None = None) -> PairLanding:
+             returned: np.ndarray, estimated: bool = False,
+             source_mesh: Mesh | SurfaceSpread | None = None,
+             target_mesh: Mesh | SurfaceSpread | None = None) -> PairLanding:
     """Residuals of one pair from its matches (source[i] ↔ target[i], normalised) and where
     the flow takes them (``carried`` = Φ(source), ``returned`` = Φ⁻¹(target)). Keyframes
     given as meshes get the residuals spread over their vertices (``on_mesh``).
@@ -113,7 +115,37 @@ def fit_pair(source: np.ndarray, target: np.ndarray, carried: np.ndarray,
     return PairLanding(f_at, f_res, b_at, b_res, radius)
 
 
-def on_mesh(mesh: Mesh | None, at: np.ndarray, residual: np.ndarray,
+class SurfaceSpread:
+    """A mesh's operators for biharmonic spreading, built once per keyframe (an inner keyframe
+    of a sequence is the target of one pair and the source of the next)."""
+
+    def __init__(self, verts: np.ndarray, faces: np.ndarray) -> None:
+        self.verts = np.ascontiguousarray(verts, np.float64)
+        faces = usable_faces(faces)
+        lap, mass = laplacian_and_mass(self.verts, faces)
+        inv_mass = sp.diags(1.0 / np.maximum(mass, 1e-12 * max(mass.max(), 1e-30)))
+        self.bilaplacian = (lap.T @ inv_mass @ lap).tocsr()
+        n = len(self.verts)
+        # Components by face edges: a mesh in pieces (body + box) spreads within each piece.
+        edges = sp.coo_matrix((np.ones(3 * len(faces)), (faces.ravel(),
+                                                         np.roll(faces, 1, axis=1).ravel())),
+                              shape=(n, n))
+        self.component = connected_components(edges, directed=False)[1]
+        self.tree = cKDTree(self.verts)
+
+    @classmethod
+    def of(cls, mesh: Mesh | None) -> "SurfaceSpread | None":
+        """The operators, or None where landing keeps the matches as they are: no mesh, one
+        too large to solve cheaply, or one whose operator cannot be built."""
+        if mesh is None or len(mesh[0]) > MAX_MESH_VERTICES:
+            return None
+        try:
+            return cls(*mesh)
+        except (RuntimeError, ValueError, np.linalg.LinAlgError):   # InvalidInput included
+            return None
+
+
+def on_mesh(mesh: Mesh | SurfaceSpread | None, at: np.ndarray, residual: np.ndarray,
             reach: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """Anchors and residuals spread over a mesh's vertices by biharmonic interpolation.
 
@@ -133,10 +165,11 @@ def on_mesh(mesh: Mesh | None, at: np.ndarray, residual: np.ndarray,
     one whose operator cannot be solved keep the matches as they are: landing never fails a
     training that has ended.
     """
-    if mesh is None or len(at) == 0 or len(mesh[0]) > MAX_MESH_VERTICES:
+    spread_on = mesh if isinstance(mesh, SurfaceSpread) or mesh is None else SurfaceSpread.of(mesh)
+    if spread_on is None or len(at) == 0:
         return at, residual
     try:
-        spread = _biharmonic(mesh, at, residual, reach)
+        spread = _biharmonic(spread_on, at, residual, reach)
     except (RuntimeError, ValueError, np.linalg.LinAlgError):   # e.g. a singular block
         return at, residual
     # Biharmonic interpolation overshoots its data a little, never tenfold: that would be a
@@ -147,25 +180,13 @@ def on_mesh(mesh: Mesh | None, at: np.ndarray, residual: np.ndarray,
     return spread
 
 
-def _biharmonic(mesh: Mesh, at: np.ndarray, residual: np.ndarray, reach: float
+def _biharmonic(op: SurfaceSpread, at: np.ndarray, residual: np.ndarray, reach: float
                 ) -> tuple[np.ndarray, np.ndarray] | None:
-    verts, faces = np.ascontiguousarray(mesh[0], np.float64), np.asarray(mesh[1], np.int64)
-    dist, vid = cKDTree(verts).query(at)
+    verts = op.verts
+    dist, vid = op.tree.query(at)
     if dist.max() > 1e-5 * (np.ptp(verts, axis=0).max() + 1e-12):
         return None
-    n = len(verts)
-    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
-                  & (faces[:, 0] != faces[:, 2])]
-    if len(faces) == 0:
-        return None
-    lap, mass = robust_laplacian.mesh_laplacian(verts, np.ascontiguousarray(faces))
-    m = np.asarray(mass.diagonal(), np.float64)
-    inv_mass = sp.diags(1.0 / np.maximum(m, 1e-12 * max(m.max(), 1e-30)))
-    q = (lap.T @ inv_mass @ lap).tocsr()
-    edges = sp.coo_matrix((np.ones(3 * len(faces)), (faces.ravel(),
-                                                     np.roll(faces, 1, axis=1).ravel())),
-                          shape=(n, n))
-    _, comp = connected_components(edges, directed=False)
+    n, q, comp = len(verts), op.bilaplacian, op.component
     fixed = np.zeros(n, bool)
     fixed[vid] = True
     value = np.zeros((n, 3))

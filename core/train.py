@@ -270,6 +270,12 @@ def fit_landing(model: ShapeModel, pairs: list[PairData],
     (``estimated``: the pairs whose matches the service estimated, see ``fit_pair``)."""
     out = {}
     times = model.timeline.times
+    spreads: dict[int, landing.SurfaceSpread | None] = {}
+
+    def spread(k: int) -> landing.SurfaceSpread | None:
+        if k not in spreads:
+            spreads[k] = landing.SurfaceSpread.of(_normalised_mesh(model, k))
+        return spreads[k]
     for pair in pairs:
         rows = landing.subsample(len(pair.match_source), seed=pair.index)
         if len(rows) == 0:
@@ -283,8 +289,8 @@ def fit_landing(model: ShapeModel, pairs: list[PairData],
                                            carried.numpy().astype(np.float64),
                                            returned.numpy().astype(np.float64),
                                            estimated=pair.index in estimated,
-                                           source_mesh=_normalised_mesh(model, pair.index),
-                                           target_mesh=_normalised_mesh(model, pair.index + 1))
+                                           source_mesh=spread(pair.index),
+                                           target_mesh=spread(pair.index + 1))
     return out
 
 

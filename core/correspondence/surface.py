@@ -20,6 +20,7 @@ from scipy.sparse.linalg import eigsh
 from scipy.spatial import cKDTree
 
 from ..keyframes import InvalidInput, Keyframe
+from ..mesh_operators import laplacian_and_mass
 from ..normals import oriented_normals
 
 NEIGHBOURS = 12          # local neighbourhoods: normals, orientation tests
@@ -54,7 +55,7 @@ def build_surface(kf: Keyframe, n_eigen: int, name: str) -> Surface:
     if not np.isfinite(v).all():
         raise InvalidInput(f"{name}: points contain NaN or infinite values")
     if kf.is_mesh:
-        lap, mass = _mesh_operators(v, kf.faces, name)
+        lap, mass = laplacian_and_mass(v, kf.faces, name)
         normals = _mesh_normals(v, kf.faces)
     else:
         normals = _point_normals(v, kf.normals)
@@ -87,22 +88,6 @@ def _eigen(lap: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np
                          which="LM", v0=v0)
     order = np.argsort(evals)
     return np.maximum(evals[order], 0.0), evecs[:, order]
-
-
-def _mesh_operators(v: np.ndarray, f: np.ndarray, name: str) -> tuple[sp.csr_matrix, np.ndarray]:
-    v, f = np.ascontiguousarray(v, np.float64), np.ascontiguousarray(f, np.int64)
-    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
-    if len(f) == 0:
-        raise InvalidInput(f"{name}: every face is degenerate")
-    lap, m = robust_laplacian.mesh_laplacian(v, f)
-    mass = np.asarray(m.diagonal(), np.float64)
-    isolated = mass <= 0
-    if isolated.any():
-        # Vertices no face uses: give them a tiny mass so the eigenproblem stays definite.
-        mass = mass.copy()
-        mass[isolated] = 1e-8 * mass[~isolated].mean()
-        lap = lap + sp.diags(isolated * 1e-8 * float(lap.diagonal().mean()))
-    return sp.csr_matrix(lap), mass
 
 
 def _mesh_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:

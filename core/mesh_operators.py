@@ -1,0 +1,38 @@
+"""The cotangent Laplacian and lumped mass of a triangle mesh as captures give them.
+
+One construction for the two places that need it (the spectral matcher and landing's
+biharmonic spread): degenerate triangles dropped, the intrinsic-Delaunay ("robust")
+Laplacian, which tolerates non-manifold and badly shaped faces, and vertices no face uses
+given a tiny mass so that solves and eigenproblems stay definite.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import robust_laplacian
+import scipy.sparse as sp
+
+from .keyframes import InvalidInput
+
+
+def usable_faces(faces: np.ndarray) -> np.ndarray:
+    """The faces whose three corners are distinct vertices."""
+    f = np.ascontiguousarray(faces, np.int64)
+    return f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+
+
+def laplacian_and_mass(verts: np.ndarray, faces: np.ndarray,
+                       name: str = "mesh") -> tuple[sp.csr_matrix, np.ndarray]:
+    """(L, m): the positive semi-definite cotangent Laplacian and the lumped vertex masses."""
+    v = np.ascontiguousarray(verts, np.float64)
+    f = usable_faces(faces)
+    if len(f) == 0:
+        raise InvalidInput(f"{name}: every face is degenerate")
+    lap, m = robust_laplacian.mesh_laplacian(v, f)
+    mass = np.asarray(m.diagonal(), np.float64)
+    isolated = mass <= 0
+    if isolated.any():
+        mass = mass.copy()
+        mass[isolated] = 1e-8 * mass[~isolated].mean()
+        lap = lap + sp.diags(isolated * 1e-8 * float(lap.diagonal().mean()))
+    return sp.csr_matrix(lap), mass
