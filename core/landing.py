@@ -165,7 +165,7 @@ def on_mesh(mesh: Mesh | SurfaceSpread | None, at: np.ndarray, residual: np.ndar
     one whose operator cannot be solved keep the matches as they are: landing never fails a
     training that has ended.
     """
-    spread_on = mesh if isinstance(mesh, SurfaceSpread) or mesh is None else SurfaceSpread.of(mesh)
+    spread_on = SurfaceSpread.of(mesh) if isinstance(mesh, tuple) else mesh
     if spread_on is None or len(at) == 0:
         return at, residual
     try:
