@@ -91,8 +91,7 @@ class SequenceOut(BaseModel):
 
 def row_default_kind(row: SequenceRow) -> str:
     """``core.frames.default_kind`` from the stored row, without loading the model."""
-    return kind_for(all(k["kind"] == "mesh" for k in row.keyframes),
-                    any(m["origin"] == "none" for m in row.matches or []))
+    return kind_for(any(m["origin"] == "none" for m in row.matches or []))
 
 
 def up_axis_of(summary: dict, clearly: float = 1.2) -> str:

@@ -10,7 +10,9 @@ the implicit mesh (``kind=mesh``) against the true mesh (CD ×10⁴, HD ×10²),
 interpolation of the true meshes, which the user does not have (the bar issue 13 sets);
 cloud 0 carried to each in-between (``kind=points``) against its points' true positions
 there (each point's triangle and barycentric weights, ``key_0k_pc_gt.npz``, on the true mesh
-at t), beside linear interpolation of the same points' true positions at the two keys; and
+at t), beside linear interpolation of the same points' true positions at the two keys; the
+advected mesh (``kind=advected``, the default where the pair has matches: the nearest key's
+surface from φ carried by V) as the implicit one; SAσ over the keys and the in-betweens; and
 cloud 0 carried to the second key against its true positions there, with landing (what the
 service serves) and by the flow alone. Units are metres; the seconds include the estimation.
 """
@@ -28,7 +30,7 @@ from core.advect import UnmatchedPairs
 from core.config import TrainConfig
 from core.frames import frame_at
 from core.keyframes import Keyframe, PairCorrespondence, Sequence
-from core.metrics import mesh_chamfer_hausdorff, rmse
+from core.metrics import mesh_chamfer_hausdorff, rmse, surface_area, surface_area_std
 from core.train import train
 
 from .quality import flow_only, points_on_mesh
@@ -52,13 +54,23 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     model = result.model
     f0, f1 = key_frames
     start, end = (points_on_mesh(verts[f], faces, gt0) for f in (f0, f1))
-    rows = {k: [] for k in ("cd", "hd", "lin_cd", "lin_hd", "p", "lin_p")}
+    rows = {k: [] for k in ("cd", "hd", "lin_cd", "lin_hd", "adv_cd", "adv_hd", "p", "lin_p")}
+    areas = {k: [] for k in ("", "adv_", "lin_", "true_")}
     carried_ok = not model.unmatched_pairs
-    for f in range(f0 + 1, f1):
+    for f in range(f0, f1 + 1):
         t, w = float(times[f]), (times[f] - times[f0]) / (times[f1] - times[f0])
         imp = frame_at(model, t, "mesh", resolution=resolution)
-        for name, (v, fc) in (("", (imp.vertices, imp.faces)),
-                              ("lin_", ((1 - w) * verts[f0] + w * verts[f1], faces))):
+        shapes = {"": (imp.vertices, imp.faces),
+                  "lin_": ((1 - w) * verts[f0] + w * verts[f1], faces)}
+        if carried_ok:
+            adv = frame_at(model, t, "advected", resolution=resolution)
+            shapes["adv_"] = (adv.vertices, adv.faces)
+        for name, (v, fc) in shapes.items():
+            areas[name].append(surface_area(v, fc))
+        areas["true_"].append(surface_area(verts[f], faces))
+        if f in (f0, f1):  # the keys count for SAσ only
+            continue
+        for name, (v, fc) in shapes.items():
             cd, hd = mesh_chamfer_hausdorff(v, fc, verts[f], faces)
             rows[name + "cd"].append(cd)
             rows[name + "hd"].append(hd)
@@ -79,24 +91,29 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
             "origin": m.origin, "count": m.count, "reason": m.reason,
             "at_end_cm": None if at_end is None else 100 * at_end,
             "at_end_flow_cm": None if at_end_flow is None else 100 * at_end_flow,
-            **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
+            **{k: float(np.mean(v)) if v else None for k, v in rows.items()},
+            **{f"{k}sa": surface_area_std(v) if v else None for k, v in areas.items()}}
 
 
 def table(results: list[dict]) -> str:
     fmt = lambda x, s=1.0, d=2: "—" if x is None else f"{s * x:.{d}f}"  # noqa: E731
     ratio = lambda a, b: "—" if a is None or b is None else f"{a / b:.2f}×"  # noqa: E731
-    out = ["| keys | points | matches | train (s) | implicit CD ×10⁴ | linear CD ×10⁴ | × linear "
-           "| implicit HD ×10² | linear HD ×10² | cloud 0 carried P-RMSE (cm) | linear (cm) "
-           "| × linear | at the second key (cm) | flow only, no landing (cm) |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| keys | points | matches | train (s) | implicit CD ×10⁴ | advected CD ×10⁴ "
+           "| linear CD ×10⁴ | implicit / advected × linear | implicit HD ×10² "
+           "| advected HD ×10² | linear HD ×10² | SAσ ×10 implicit / advected / linear / true "
+           "| cloud 0 carried P-RMSE (cm) | linear (cm) | × linear | at the second key (cm) "
+           "| flow only, no landing (cm) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         matches = f"{r['origin']} {r['count']:,}" + (f" ({r['reason']})" if r["reason"] else "")
+        sa = " / ".join(fmt(r[k + "sa"], 10, 3) for k in ("", "adv_", "lin_", "true_"))
         out.append(
             f"| {r['keys'][0]}→{r['keys'][1]} | {r['points']:,} | {matches} | {r['seconds']:.0f} "
-            f"| {fmt(r['cd'], 1e4)} | {fmt(r['lin_cd'], 1e4)} | {ratio(r['cd'], r['lin_cd'])} "
-            f"| {fmt(r['hd'], 1e2)} | {fmt(r['lin_hd'], 1e2)} | {fmt(r['p'], 100)} "
-            f"| {fmt(r['lin_p'], 100)} | {ratio(r['p'], r['lin_p'])} | {fmt(r['at_end_cm'])} "
-            f"| {fmt(r['at_end_flow_cm'])} |")
+            f"| {fmt(r['cd'], 1e4)} | {fmt(r['adv_cd'], 1e4)} | {fmt(r['lin_cd'], 1e4)} "
+            f"| {ratio(r['cd'], r['lin_cd'])} / {ratio(r['adv_cd'], r['lin_cd'])} "
+            f"| {fmt(r['hd'], 1e2)} | {fmt(r['adv_hd'], 1e2)} | {fmt(r['lin_hd'], 1e2)} | {sa} "
+            f"| {fmt(r['p'], 100)} | {fmt(r['lin_p'], 100)} | {ratio(r['p'], r['lin_p'])} "
+            f"| {fmt(r['at_end_cm'])} | {fmt(r['at_end_flow_cm'])} |")
     return "\n".join(out)
 
 

@@ -145,8 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("model")
     f.add_argument("--t", type=float, required=True)
     f.add_argument("--kind", choices=["mesh", "points", "advected"],
-                   help="default: advected for mesh keyframes all trained with matches, "
-                        "else the implicit mesh")
+                   help="default: advected where every pair was trained with matches "
+                        "(a cloud keyframe's surface is taken from φ), else the implicit mesh")
     f.add_argument("--resolution", type=int, default=128)
     f.add_argument("--largest-only", action="store_true")
     f.add_argument("--points", help="advect your own points/mesh aligned with --keyframe")

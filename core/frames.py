@@ -2,8 +2,9 @@
 
 - ``points``: the points of a keyframe (the nearest one in time by default) carried to t;
 - ``mesh``: the zero level set of φ at t (any topology; every component unless asked);
-- ``advected``: the nearest keyframe's mesh, its own connectivity moved by V (constant
-  topology: for animation and for high-resolution scans).
+- ``advected``: the nearest keyframe's surface, its own connectivity moved by V (constant
+  topology: for animation and for high-resolution scans). A point-cloud keyframe's surface
+  is φ's zero level set at its time (``keyframe_surface``).
 
 The kinds that carry points raise ``UnmatchedPairs`` (see ``advect``) on a path through a
 pair trained without matches.
@@ -25,19 +26,39 @@ KINDS = ("mesh", "points", "advected")
 def default_kind(model: ShapeModel) -> str:
     """What a caller who names no kind gets: the advected mesh where it exists, else φ's.
 
-    Where the keyframes are meshes and every pair was trained with matches, the advected
-    mesh is the more faithful output (measured on a 13k-vertex mocap pair at the captured
-    in-betweens: Chamfer 0.75× and SAσ 1.12× linear interpolation's, against 0.62× and
-    4.2–6.6× for the 128³ implicit mesh; README) and it is done sooner in training. Point
-    clouds have no faces to advect, and a pair trained without matches carries no points,
-    so those get the implicit mesh.
+    Where every pair was trained with matches, the advected mesh is the more faithful
+    output (README, measured at the captured in-betweens of a 13k-vertex mocap pair): for
+    mesh keyframes Chamfer 0.75× and SAσ 1.12× linear interpolation's, against 0.62× and
+    4.2–6.6× for the 128³ implicit mesh, and done sooner in training; for the pair's bare
+    clouds, φ's keyframe surface carried by V has half the implicit mesh's Chamfer
+    distance. A pair trained without matches carries no points, so it gets the implicit
+    mesh.
     """
-    return kind_for(all(kf.is_mesh for kf in model.keyframes), bool(model.unmatched_pairs))
+    return kind_for(bool(model.unmatched_pairs))
 
 
-def kind_for(meshes: bool, unmatched: bool) -> str:
+def kind_for(unmatched: bool) -> str:
     """``default_kind`` from what is known of a sequence without its model."""
-    return "advected" if meshes and not unmatched else "mesh"
+    return "mesh" if unmatched else "advected"
+
+
+def keyframe_surface(model: ShapeModel, k: int, resolution: int = 128,
+                     largest_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Keyframe k as a surface (caller coordinates): its own mesh, or for a point cloud
+    φ's zero level set at its time, extracted once per resolution and kept on the model.
+
+    At a keyframe φ is fitted to that keyframe's own samples, so its zero set there is the
+    best surface the cloud has (CD 7–8 ×10⁻⁴ at both keys of the 13k-vertex body's clouds,
+    against 42–142 for φ between them); carried by V it keeps that fidelity in between.
+    """
+    kf = model.keyframes[k]
+    if kf.is_mesh:
+        return kf.vertices, kf.faces
+    key = (k, resolution, largest_only)
+    if key not in model.surfaces:
+        model.surfaces[key] = implicit_mesh(model, float(model.timeline.times[k]), resolution,
+                                            largest_only)
+    return model.surfaces[key]
 
 
 @dataclass
@@ -67,10 +88,12 @@ def frame_at(model: ShapeModel, t: float, kind: str | None = None, resolution: i
     k = model.timeline.nearest_keyframe(t) if source_keyframe is None else source_keyframe
     if not 0 <= k < len(model.keyframes):
         raise ValueError(f"source keyframe must be in 0..{len(model.keyframes) - 1}")
-    kf = model.keyframes[k]
-    verts = advect(model, kf.vertices, float(model.timeline.times[k]), t,
+    if kind == "advected":
+        start, faces = keyframe_surface(model, k, resolution, largest_only)
+    else:
+        start, faces = model.keyframes[k].vertices, None
+    verts = advect(model, start, float(model.timeline.times[k]), t,
                    max_point_steps=max_point_steps)
-    faces = kf.faces if kind == "advected" else None
     return Frame(t, kind, verts, faces, extrapolated, k)
 
 

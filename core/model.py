@@ -112,6 +112,9 @@ class ShapeModel:
         self.unmatched_pairs = frozenset(int(p) for p in unmatched_pairs)
         # Per matched pair, the residual fields that make carried points land (``landing``).
         self.landing: dict = {}
+        # Surfaces of point-cloud keyframes, taken from φ when first asked for
+        # (``frames.keyframe_surface``); deterministic, so never stored.
+        self.surfaces: dict = {}
 
     def code(self, pair: int, n: int) -> Tensor:
         with torch.no_grad():

@@ -96,11 +96,13 @@ def test_quality_benchmark_measures_training_without_matches(shared_data, capsys
     assert float(row.split("|")[4]) > 0       # the source carried by V alone: a distance
 
 
-def test_cloud_benchmark_scores_the_implicit_mesh_and_the_carried_cloud(shared_data, capsys):
+def test_cloud_benchmark_scores_both_meshes_and_the_carried_cloud(shared_data, capsys):
     clouds.main(["--data", str(shared_data / "human-13k"), "--budget", "3",
                  "--resolution", "32"])
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if line.startswith("| 0→1 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert float(cells[4]) > 0 and float(cells[5]) > 0   # implicit and linear CD, measured
+    assert float(cells[4]) > 0 and float(cells[6]) > 0   # implicit and linear CD, measured
     assert cells[2].startswith(("estimated", "none"))
+    if cells[2].startswith("estimated"):                  # a matched pair is advected too
+        assert float(cells[5]) > 0 and all(float(x) > 0 for x in cells[11].split(" / "))

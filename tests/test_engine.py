@@ -13,7 +13,7 @@ from core import artifact
 from core.advect import UnmatchedPairs, check_carried, segments
 from core.config import TrainConfig
 from core.correspondence import PairMatches
-from core.frames import deform, frame_at
+from core.frames import default_kind, deform, frame_at, keyframe_surface
 from core.keyframes import (Keyframe, Normalisation, PairCorrespondence, Sequence,
                             same_order_correspondence)
 from core.model import FourDeformNet, ShapeModel, Timeline
@@ -231,3 +231,37 @@ def test_only_paths_through_an_unmatched_pair_are_refused():
         with pytest.raises(UnmatchedPairs) as err:
             check_carried(model, t_from, t_to)
         assert err.value.pairs == [1]
+
+
+@pytest.fixture(scope="module")
+def translating_clouds():
+    pts = trimesh.creation.icosphere(subdivisions=3, radius=0.3).vertices
+    a, b = Keyframe(pts), Keyframe(pts + [0.4, 0.0, 0.0])
+    seq = Sequence([a, b], correspondences=[same_order_correspondence(a, b)])
+    return pts, train(seq, TrainConfig(**FAST))
+
+
+def test_a_cloud_keyframe_is_advected_as_the_surface_phi_gives_it(translating_clouds):
+    pts, result = translating_clouds
+    model = result.model
+    assert default_kind(model) == "advected"
+    at_key = frame_at(model, 0.0, "advected", resolution=48, source_keyframe=0)
+    phi_key = frame_at(model, 0.0, "mesh", resolution=48)
+    np.testing.assert_allclose(at_key.vertices, phi_key.vertices, atol=1e-6)
+    np.testing.assert_array_equal(at_key.faces, phi_key.faces)
+    # Carried, the surface keeps its faces and is the sphere moved half way.
+    mid = frame_at(model, 0.5, "advected", resolution=48, source_keyframe=0)
+    np.testing.assert_array_equal(mid.faces, at_key.faces)
+    centre = mid.vertices.mean(0)
+    assert centre == pytest.approx([0.2, 0.0, 0.0], abs=0.04)
+    assert np.linalg.norm(mid.vertices - centre, axis=1).mean() == pytest.approx(0.3, abs=0.04)
+    # Extracted once per resolution; the cloud's own points stay what `points` carries.
+    assert keyframe_surface(model, 0, 48)[0] is keyframe_surface(model, 0, 48)[0]
+    assert frame_at(model, 0.5, "points", source_keyframe=0).vertices.shape == pts.shape
+
+
+def test_a_mesh_keyframe_surface_is_its_own_mesh(translating):
+    m, result = translating
+    verts, faces = keyframe_surface(result.model, 1)
+    np.testing.assert_allclose(verts, m.vertices + [0.4, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_array_equal(faces, m.faces)

@@ -323,6 +323,12 @@ def test_two_bare_clouds_with_no_options_are_matched_and_serve_points_and_meshes
         mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "mesh",
                                                         "resolution": 32, "format": "json"})
         assert mesh.status_code == 200 and len(mesh.json()["faces"]) > 0
+        # By default a matched cloud pair is served as its key surface carried by V.
+        assert body["default_kind"] == "advected"
+        plain = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "resolution": 32,
+                                                         "format": "json"})
+        assert plain.status_code == 200 and plain.headers["x-kind"] == "advected"
+        assert len(plain.json()["faces"]) > 0
 
 
 def test_the_old_refusal_is_there_for_who_asks_for_it(service):

@@ -106,7 +106,8 @@ async def get_frame(
     sequence_id: str, request: Request, store: StoreDep, settings: SettingsDep,
     t: Annotated[float, Query(description="time, in the keyframes' units")],
     kind: Annotated[Literal["mesh", "points", "advected"] | None, Query(
-        description="default: advected for mesh keyframes all trained with matches, else "
+        description="default: advected where every pair was trained with matches (a "
+                    "point-cloud keyframe's surface is φ's zero level set at its time), else "
                     "the implicit mesh (the kind served is in X-Kind)")] = None,
     format: Literal["glb", "ply", "obj", "npy", "json"] = "glb",
     resolution: Annotated[int, Query(ge=16, le=512)] = 128,
