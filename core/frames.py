@@ -21,6 +21,7 @@ from .meshing import implicit_mesh
 from .model import ShapeModel
 
 KINDS = ("mesh", "points", "advected")
+MAX_KEPT_SURFACES = 8  # cloud keyframe surfaces kept per model (keyframe × resolution)
 
 
 def default_kind(model: ShapeModel) -> str:
@@ -55,10 +56,13 @@ def keyframe_surface(model: ShapeModel, k: int, resolution: int = 128,
     if kf.is_mesh:
         return kf.vertices, kf.faces
     key = (k, resolution, largest_only)
-    if key not in model.surfaces:
-        model.surfaces[key] = implicit_mesh(model, float(model.timeline.times[k]), resolution,
-                                            largest_only)
-    return model.surfaces[key]
+    surface = model.surfaces.pop(key, None)
+    if surface is None:
+        surface = implicit_mesh(model, float(model.timeline.times[k]), resolution, largest_only)
+    model.surfaces[key] = surface  # most recently used last
+    while len(model.surfaces) > MAX_KEPT_SURFACES:  # a served model must not grow unbounded
+        model.surfaces.pop(next(iter(model.surfaces)))
+    return surface
 
 
 @dataclass

@@ -13,7 +13,8 @@ from core import artifact
 from core.advect import UnmatchedPairs, check_carried, segments
 from core.config import TrainConfig
 from core.correspondence import PairMatches
-from core.frames import default_kind, deform, frame_at, keyframe_surface
+from core.frames import (MAX_KEPT_SURFACES, default_kind, deform, frame_at,
+                         keyframe_surface)
 from core.keyframes import (Keyframe, Normalisation, PairCorrespondence, Sequence,
                             same_order_correspondence)
 from core.model import FourDeformNet, ShapeModel, Timeline
@@ -257,6 +258,9 @@ def test_a_cloud_keyframe_is_advected_as_the_surface_phi_gives_it(translating_cl
     assert np.linalg.norm(mid.vertices - centre, axis=1).mean() == pytest.approx(0.3, abs=0.04)
     # Extracted once per resolution; the cloud's own points stay what `points` carries.
     assert keyframe_surface(model, 0, 48)[0] is keyframe_surface(model, 0, 48)[0]
+    for resolution in range(16, 16 + MAX_KEPT_SURFACES + 2):  # a bounded cache
+        keyframe_surface(model, 1, resolution)
+    assert len(model.surfaces) == MAX_KEPT_SURFACES and (1, 16, False) not in model.surfaces
     assert frame_at(model, 0.5, "points", source_keyframe=0).vertices.shape == pts.shape
 
 
