@@ -2,6 +2,7 @@
 
     python -m bench.clouds [--data ../shared/data/human-13k] [--keys 0,1] [--budget 120]
                            [--resolution 128] [--seed 0] [--correspondences estimated|none]
+                           [--inputs pc|scan]
 
 Two keyframes of ``a_motion`` given as their shipped bare clouds (``key_0k_pc.ply``:
 independent surface samples, no faces, no matches), trained with the default configuration
@@ -15,6 +16,10 @@ advected mesh (``kind=advected``, the default where the pair has matches: the ne
 surface from φ carried by V) as the implicit one; SAσ over the keys and the in-betweens; and
 cloud 0 carried to the second key against its true positions there, with landing (what the
 service serves) and by the flow alone. Units are metres; the seconds include the estimation.
+``--inputs scan`` gives the keys as their single-view depth scans instead (``f_scans``, about
+22% of the body seen, depth noise), scored the same way: the carried points against their
+true positions are the figures that mean the same there; the meshes' distances to the whole
+true body count the 78% no scan saw.
 """
 
 from __future__ import annotations
@@ -37,15 +42,16 @@ from .quality import flow_only, points_on_mesh
 
 
 def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed: int,
-        matches: str = "estimated") -> dict:
+        matches: str = "estimated", inputs: str = "pc") -> dict:
     a = data / "a_motion"
     faces = np.load(data / "faces.npy")
     verts = np.load(a / "verts_mocap.npy")
     times = np.load(a / "times_s.npy")
     key_frames = np.nonzero(np.load(a / "is_key.npy"))[0][list(keys)]
-    clouds = [np.asarray(trimesh.load(a / f"key_{k:02d}_pc.ply", process=False).vertices)
-              for k in keys]
-    gt0 = dict(np.load(a / f"key_{keys[0]:02d}_pc_gt.npz"))
+    folder, suffix = (a, "pc") if inputs == "pc" else (data / "f_scans", "scan")
+    clouds = [np.asarray(trimesh.load(folder / f"key_{k:02d}_{suffix}.ply",
+                                      process=False).vertices) for k in keys]
+    gt0 = dict(np.load(folder / f"key_{keys[0]:02d}_{suffix}_gt.npz"))
     corr = [None] if matches == "estimated" else [PairCorrespondence.none()]
     cfg = TrainConfig(budget_s=budget, steps=100_000, seed=seed)
     t0 = time.perf_counter()
@@ -87,7 +93,7 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     except UnmatchedPairs:
         at_end = at_end_flow = None
     m = result.matches[0]
-    return {"keys": keys, "points": len(clouds[0]), "seconds": seconds, "steps": result.steps,
+    return {"keys": keys, "inputs": inputs, "points": len(clouds[0]), "seconds": seconds, "steps": result.steps,
             "origin": m.origin, "count": m.count, "reason": m.reason,
             "at_end_cm": None if at_end is None else 100 * at_end,
             "at_end_flow_cm": None if at_end_flow is None else 100 * at_end_flow,
@@ -98,17 +104,17 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
 def table(results: list[dict]) -> str:
     fmt = lambda x, s=1.0, d=2: "—" if x is None else f"{s * x:.{d}f}"  # noqa: E731
     ratio = lambda a, b: "—" if a is None or b is None else f"{a / b:.2f}×"  # noqa: E731
-    out = ["| keys | points | matches | train (s) | implicit CD ×10⁴ | advected CD ×10⁴ "
+    out = ["| keys | inputs | points | matches | train (s) | implicit CD ×10⁴ | advected CD ×10⁴ "
            "| linear CD ×10⁴ | implicit / advected × linear | implicit HD ×10² "
            "| advected HD ×10² | linear HD ×10² | SAσ ×10 implicit / advected / linear / true "
            "| cloud 0 carried P-RMSE (cm) | linear (cm) | × linear | at the second key (cm) "
            "| flow only, no landing (cm) |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         matches = f"{r['origin']} {r['count']:,}" + (f" ({r['reason']})" if r["reason"] else "")
         sa = " / ".join(fmt(r[k + "sa"], 10, 3) for k in ("", "adv_", "lin_", "true_"))
         out.append(
-            f"| {r['keys'][0]}→{r['keys'][1]} | {r['points']:,} | {matches} | {r['seconds']:.0f} "
+            f"| {r['keys'][0]}→{r['keys'][1]} | {r['inputs']} | {r['points']:,} | {matches} | {r['seconds']:.0f} "
             f"| {fmt(r['cd'], 1e4)} | {fmt(r['adv_cd'], 1e4)} | {fmt(r['lin_cd'], 1e4)} "
             f"| {ratio(r['cd'], r['lin_cd'])} / {ratio(r['adv_cd'], r['lin_cd'])} "
             f"| {fmt(r['hd'], 1e2)} | {fmt(r['adv_hd'], 1e2)} | {fmt(r['lin_hd'], 1e2)} | {sa} "
@@ -125,12 +131,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--correspondences", choices=["estimated", "none"], default="estimated")
+    ap.add_argument("--inputs", choices=["pc", "scan"], default="pc",
+                    help="the keys' shipped bare clouds, or their single-view depth scans")
     args = ap.parse_args(argv)
     if not (args.data / "a_motion").exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
     keys = tuple(int(k) for k in args.keys.split(","))
     print(table([run(args.data, keys, args.budget, args.resolution, args.seed,
-                     args.correspondences)]))
+                     args.correspondences, args.inputs)]))
 
 
 if __name__ == "__main__":

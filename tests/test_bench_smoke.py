@@ -102,7 +102,8 @@ def test_cloud_benchmark_scores_both_meshes_and_the_carried_cloud(shared_data, c
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if line.startswith("| 0→1 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert float(cells[4]) > 0 and float(cells[6]) > 0   # implicit and linear CD, measured
-    assert cells[2].startswith(("estimated", "none"))
-    if cells[2].startswith("estimated"):                  # a matched pair is advected too
-        assert float(cells[5]) > 0 and all(float(x) > 0 for x in cells[11].split(" / "))
+    assert cells[1] == "pc"
+    assert float(cells[5]) > 0 and float(cells[7]) > 0   # implicit and linear CD, measured
+    assert cells[3].startswith(("estimated", "none"))
+    if cells[3].startswith("estimated"):                  # a matched pair is advected too
+        assert float(cells[6]) > 0 and all(float(x) > 0 for x in cells[12].split(" / "))
