@@ -93,8 +93,8 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     except UnmatchedPairs:
         at_end = at_end_flow = None
     m = result.matches[0]
-    return {"keys": keys, "inputs": inputs, "points": len(clouds[0]), "seconds": seconds, "steps": result.steps,
-            "origin": m.origin, "count": m.count, "reason": m.reason,
+    return {"keys": keys, "inputs": inputs, "points": len(clouds[0]), "seconds": seconds,
+            "steps": result.steps, "origin": m.origin, "count": m.count, "reason": m.reason,
             "at_end_cm": None if at_end is None else 100 * at_end,
             "at_end_flow_cm": None if at_end_flow is None else 100 * at_end_flow,
             **{k: float(np.mean(v)) if v else None for k, v in rows.items()},
@@ -114,7 +114,8 @@ def table(results: list[dict]) -> str:
         matches = f"{r['origin']} {r['count']:,}" + (f" ({r['reason']})" if r["reason"] else "")
         sa = " / ".join(fmt(r[k + "sa"], 10, 3) for k in ("", "adv_", "lin_", "true_"))
         out.append(
-            f"| {r['keys'][0]}→{r['keys'][1]} | {r['inputs']} | {r['points']:,} | {matches} | {r['seconds']:.0f} "
+            f"| {r['keys'][0]}→{r['keys'][1]} | {r['inputs']} | {r['points']:,} | {matches} "
+            f"| {r['seconds']:.0f} "
             f"| {fmt(r['cd'], 1e4)} | {fmt(r['adv_cd'], 1e4)} | {fmt(r['lin_cd'], 1e4)} "
             f"| {ratio(r['cd'], r['lin_cd'])} / {ratio(r['adv_cd'], r['lin_cd'])} "
             f"| {fmt(r['hd'], 1e2)} | {fmt(r['adv_hd'], 1e2)} | {fmt(r['lin_hd'], 1e2)} | {sa} "

@@ -31,7 +31,7 @@ def default_kind(model: ShapeModel) -> str:
     output (README, measured at the captured in-betweens of a 13k-vertex mocap pair): for
     mesh keyframes Chamfer 0.75× and SAσ 1.12× linear interpolation's, against 0.62× and
     4.2–6.6× for the 128³ implicit mesh, and done sooner in training; for the pair's bare
-    clouds, φ's keyframe surface carried by V has half the implicit mesh's Chamfer
+    clouds, φ's keyframe surface carried by V has 0.50–0.59× the implicit mesh's Chamfer
     distance. A pair trained without matches carries no points, so it gets the implicit
     mesh.
     """
@@ -49,8 +49,8 @@ def keyframe_surface(model: ShapeModel, k: int, resolution: int = 128,
     φ's zero level set at its time, extracted once per resolution and kept on the model.
 
     At a keyframe φ is fitted to that keyframe's own samples, so its zero set there is the
-    best surface the cloud has (CD 7–8 ×10⁻⁴ at both keys of the 13k-vertex body's clouds,
-    against 42–142 for φ between them); carried by V it keeps that fidelity in between.
+    best surface the cloud has (CD 6–14 ×10⁻⁴ at the keys of the 13k-vertex body's bare
+    clouds, against 36–152 for φ between them); carried by V it keeps much of that fidelity.
     """
     kf = model.keyframes[k]
     if kf.is_mesh:
