@@ -127,6 +127,8 @@ def morph_glb(frames: list[np.ndarray], faces: np.ndarray | None,
     """One mesh (or point set) whose morph targets are the frames' displacements."""
     b = _Builder()
     base = np.asarray(frames[0], np.float64)
+    if len(base) == 0:  # e.g. a cloud keyframe where φ has no zero set: nothing to show
+        return b.glb({"scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"name": "shape"}]})
     prim = _primitive(b, base, faces)
     prim["targets"] = [{"POSITION": b.add(np.asarray(v) - base, "VEC3", ARRAY_BUFFER,
                                           bounds=True)} for v in frames[1:]]

@@ -7,7 +7,7 @@ import trimesh
 
 from core.animation import TooManyFrames, animate, frame_times
 from core.config import TrainConfig
-from core.frames import frame_at
+from core.frames import frame_at, keyframe_surface
 from core.keyframes import Keyframe, Normalisation
 from core.model import FourDeformNet, ShapeModel, Timeline
 from core.sampling import PairData
@@ -21,26 +21,28 @@ SHIFT = np.array([0.3, 0.0, 0.1])
 class _Sphere(torch.nn.Module):
     """φ = distance to a sphere that moves with SHIFT over the pair (input 3 is scaled s)."""
 
-    def __init__(self, time_scale: float) -> None:
+    def __init__(self, time_scale: float, radius: float = 0.3) -> None:
         super().__init__()
-        self.time_scale = time_scale
+        self.time_scale, self.radius = time_scale, radius
 
     def forward(self, inputs):
         s = (inputs[:, 3:4] / self.time_scale).clamp(0.0, 1.0)
         centre = s * torch.tensor(SHIFT, dtype=torch.float32)
-        return ((inputs[:, :3] - centre).norm(dim=1) - 0.3).unsqueeze(-1)
+        return ((inputs[:, :3] - centre).norm(dim=1) - self.radius).unsqueeze(-1)
 
 
-def _moving_sphere() -> ShapeModel:
-    """V ≡ 0 with landing toward the shifted keyframe: vertices move by t/2 · SHIFT exactly."""
+def _moving_sphere(clouds: bool = False, radius: float = 0.3) -> ShapeModel:
+    """V ≡ 0 with landing toward the shifted keyframe: vertices move by t/2 · SHIFT exactly.
+    ``clouds`` gives the keyframes as bare points; a negative ``radius`` leaves φ > 0."""
     net = FourDeformNet(2, TrainConfig())
-    net.implicit = _Sphere(net.time_scale)
+    net.implicit = _Sphere(net.time_scale, radius)
     with torch.no_grad():
         net.velocity.linears[-1].weight.zero_()
         net.velocity.linears[-1].bias.zero_()
     m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
-    kfs = [Keyframe(np.asarray(m.vertices), np.asarray(m.faces)),
-           Keyframe(np.asarray(m.vertices) + SHIFT, np.asarray(m.faces))]
+    faces = None if clouds else np.asarray(m.faces)
+    kfs = [Keyframe(np.asarray(m.vertices), faces),
+           Keyframe(np.asarray(m.vertices) + SHIFT, faces)]
     model = ShapeModel(net, Timeline(np.array([0.0, 2.0])), Normalisation(np.zeros(3), 1.0),
                        kfs, TrainConfig())
     t = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
@@ -101,3 +103,26 @@ def test_an_empty_level_set_is_a_frame_with_nothing_to_show():
                        np.array([0.0, 0.5]))
     gltf = pygltflib.GLTF2.load_from_bytes(glb)
     assert len(gltf.nodes) == 2 and len(gltf.meshes) == 1 and gltf.nodes[1].mesh is None
+
+
+def test_cloud_keyframes_animate_as_the_surface_phi_gives_them():
+    model = _moving_sphere(clouds=True)
+    times = frame_times(0.0, 2.0, 2, 100)
+    anim = animate(model, times)                       # matched clouds: advected by default
+    assert anim.kind == "advected"
+    gltf = pygltflib.GLTF2.load_from_bytes(anim.glb)
+    (prim,) = gltf.meshes[0].primitives
+    base = gltf_accessor(gltf, prim.attributes.POSITION)
+    verts, faces = keyframe_surface(model, 0)
+    np.testing.assert_array_equal(gltf_accessor(gltf, prim.indices).reshape(-1, 3), faces)
+    np.testing.assert_allclose(base, verts, atol=1e-5)
+    # φ's surface at key 0 is the sphere of radius 0.3, carried half the shift by t = 1.
+    assert np.linalg.norm(verts, axis=1) == pytest.approx(0.3, abs=0.01)
+    half = base + gltf_accessor(gltf, prim.targets[1]["POSITION"])
+    np.testing.assert_allclose(half, verts + SHIFT / 2, atol=1e-5)
+
+
+def test_a_cloud_keyframe_without_a_surface_animates_to_an_empty_scene():
+    model = _moving_sphere(clouds=True, radius=-0.1)  # φ ≥ 0.1: no zero level set anywhere
+    gltf = pygltflib.GLTF2.load_from_bytes(animate(model, frame_times(0.0, 2.0, 1, 100)).glb)
+    assert len(gltf.nodes) == 1 and gltf.nodes[0].mesh is None and not gltf.meshes
