@@ -12,6 +12,7 @@ pair trained without matches.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,7 @@ from .model import ShapeModel
 
 KINDS = ("mesh", "points", "advected")
 MAX_KEPT_SURFACES = 8  # cloud keyframe surfaces kept per model (keyframe × resolution)
+_SURFACES_LOCK = threading.Lock()
 
 
 def default_kind(model: ShapeModel) -> str:
@@ -56,12 +58,18 @@ def keyframe_surface(model: ShapeModel, k: int, resolution: int = 128,
     if kf.is_mesh:
         return kf.vertices, kf.faces
     key = (k, resolution, largest_only)
-    surface = model.surfaces.pop(key, None)
+    # A served model is shared by the API's threads: the bookkeeping is locked, the
+    # extraction is not (two threads may at worst both extract the same surface once).
+    with _SURFACES_LOCK:
+        surface = model.surfaces.pop(key, None)
+        if surface is not None:
+            model.surfaces[key] = surface  # most recently used last
     if surface is None:
         surface = implicit_mesh(model, float(model.timeline.times[k]), resolution, largest_only)
-    model.surfaces[key] = surface  # most recently used last
-    while len(model.surfaces) > MAX_KEPT_SURFACES:  # a served model must not grow unbounded
-        model.surfaces.pop(next(iter(model.surfaces)))
+        with _SURFACES_LOCK:
+            model.surfaces[key] = surface
+            while len(model.surfaces) > MAX_KEPT_SURFACES:  # must not grow unbounded
+                model.surfaces.pop(next(iter(model.surfaces)))
     return surface
 
 
