@@ -77,8 +77,10 @@ def start_worker(concurrency: int = 1, cpus: set[int] | None = None) -> subproce
     if cpus:
         cmd = [sys.executable, "-m", "app.pinned_exec", ",".join(map(str, sorted(cpus))), "--",
                *cmd]
-    # Its own process group: stopping it reaches its pool processes and its reaper too.
-    return subprocess.Popen(cmd, env=dict(os.environ), start_new_session=True)
+    # Its own process group: stopping it reaches its pool processes and its reaper too. Its
+    # reaper stops it should this process die without stopping it (SIGKILL, an OOM kill).
+    env = dict(os.environ, FOURDEFORM_STOP_WITH_PID=str(os.getpid()))
+    return subprocess.Popen(cmd, env=env, start_new_session=True)
 
 
 class WorkerSupervisor:
@@ -160,6 +162,10 @@ def _exit_text(code: int | None) -> str:
     return f"exit code {code}"
 
 
+def _exit_on_sigterm(signum: int, _frame: object) -> None:
+    raise SystemExit(0)
+
+
 def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdeform-data") -> int:
     import uvicorn
 
@@ -180,6 +186,10 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdefo
     print(f"fourdeform: data in {data}; API on http://{host}:{port}/ (docs at /docs)"
           + ("" if cpus is None else f"; API on CPUs {sorted(cpus[0])}, worker on "
              f"{sorted(cpus[1])}"), flush=True)
+    # uvicorn shuts down gracefully on SIGTERM, then raises the signal again under the handler
+    # it found. The default one would end this process before the finally below stops the
+    # worker, which was left running on its own; this one unwinds through it.
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         from .main import create_app
         app = create_app()

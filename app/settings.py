@@ -59,6 +59,9 @@ class Settings(BaseSettings):
         "", description="embedded mode: the CPUs the worker runs on (e.g. '1' or '2-3'); the "
                         "API gets the others, so frames never wait behind training. Empty: "
                         "both share every CPU")
+    stop_with_pid: int | None = Field(
+        None, description="embedded mode, set by fourdeform serve for its worker: the worker "
+                          "stops when this process is gone, even one killed with SIGKILL")
     webhook_secret: str | None = Field(
         None, description="signs every webhook (Standard Webhooks: HMAC-SHA256); a `whsec_` "
                           "prefix means base64 after it. Without it, webhooks are refused")

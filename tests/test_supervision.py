@@ -223,3 +223,34 @@ def test_serve_puts_the_worker_on_its_cpus_and_the_api_on_the_others(tmp_path):
         if len(cpus) == 2:
             assert _allowed_cpus(serve.pid) == str(cpus[0])
     assert f"worker on [{cpus[-1]}]" in (tmp_path / "serve.log").read_text()
+
+
+def _family(pid: int) -> set[int]:
+    """A process and all its descendants."""
+    found, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        found.add(p)
+        todo += children(p)
+    return found
+
+
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_a_stopped_serve_leaves_no_worker_behind(tmp_path, stop):
+    """SIGTERM is how service managers and benchmarks stop it; uvicorn then re-raised it past
+    the worker's shutdown, and the worker, its pool process and its reaper ran on (and kept
+    taking jobs from the data directory). SIGKILL leaves it no say: the reaper notices."""
+    with _embedded_serve(tmp_path, reaper_interval_s="1") as (serve, _port):
+        worker = _serve_worker(serve.pid)
+        deadline = time.time() + 60
+        while len(_family(worker)) < 3 and time.time() < deadline:  # its pool and its reaper
+            time.sleep(0.2)
+        family = _family(worker)
+        assert len(family) >= 3, family
+        serve.send_signal(stop)
+        code = serve.wait(timeout=30)
+        deadline = time.time() + 30
+        while any(alive(p) for p in family) and time.time() < deadline:
+            time.sleep(0.2)
+        assert not [p for p in family if alive(p)], (tmp_path / "serve.log").read_text()
+    assert code == (0 if stop == signal.SIGTERM else -signal.SIGKILL)

@@ -22,6 +22,7 @@ input. End of file, or a new parent process id, means the worker is gone: the re
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import select
@@ -145,6 +146,17 @@ class Reaper:
             log.exception("reaper round failed (%d so far)", self.errors)
 
 
+def _alive(pid: int) -> bool:
+    """Whether the process runs; a zombie (killed, not yet waited for) does not."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+    return stat.rpartition(")")[2].split()[0] != "Z"
+
+
 def run(worker: str, parent: int) -> int:
     settings = get_settings()
     store = job_store(settings.resolved_database_url())
@@ -170,6 +182,15 @@ def run(worker: str, parent: int) -> int:
                 if line.strip():
                     reaper.took(line.strip().decode())
         if os.getppid() != parent:
+            return 0
+        if settings.stop_with_pid is not None and not _alive(settings.stop_with_pid):
+            log.warning("the process that started worker %s (%d) is gone; stopping the worker",
+                        worker, settings.stop_with_pid)
+            # As fourdeform serve stops it: the pool processes too, so a job is cut short
+            # (and resumed from its checkpoint by the next worker) rather than run unwatched.
+            for pid in [*pool_processes(parent), parent]:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGTERM)
             return 0
         if time.monotonic() >= next_round:
             reaper.round(settings.job_start_timeout_s)
