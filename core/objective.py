@@ -18,7 +18,7 @@ from torch import Tensor
 from . import losses as L
 from .config import TrainConfig
 from .model import FourDeformNet
-from .sampling import PairData, box_samples, draw, near_samples
+from .sampling import PairData, box_samples, draw, draw_weighted, near_samples
 
 
 @dataclass
@@ -73,7 +73,7 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
             parts["key_box"].append(tag(x, p))
             parts["key_box_s"].append(torch.full((len(x),), side))
             parts["key_box_dist"].append(pool.distance(x))
-        i = draw(len(p.match_source), n_match, gen)
+        i = draw_weighted(p.match_draw, len(p.match_source), n_match, gen)
         parts["match"].append(tag(p.match_source[i], p))
         parts["match_target"].append(p.match_target[i])
         parts["match_weight"].append(p.match_weight[i])

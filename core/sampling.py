@@ -44,6 +44,7 @@ class PairData:
     match_source: Tensor      # (M, 3) corresponded points on keyframe k
     match_target: Tensor      # (M, 3) their partners on keyframe k+1
     match_weight: Tensor      # (M,)
+    match_draw: Tensor | None = None  # (M,) drawing probabilities; None: uniform
 
 
 def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) -> SurfacePool:
@@ -90,11 +91,40 @@ def local_sigma(points: np.ndarray, knn: int) -> np.ndarray:
 
 
 def pair_data(index: int, source_kf: Keyframe, target_kf: Keyframe, source: SurfacePool,
-              target: SurfacePool, corr: PairCorrespondence) -> PairData:
+              target: SurfacePool, corr: PairCorrespondence,
+              spread_matches: bool = False) -> PairData:
+    """``spread_matches`` draws the matches evenly over the surface (``_spread_evenly``); for
+    estimated ones, whose density is the estimator's, not the client's choice."""
     to = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
     conf = np.ones(len(corr)) if corr.confidence is None else corr.confidence
-    return PairData(index, source, target, to(source_kf.vertices[corr.source]),
-                    to(target_kf.vertices[corr.target]), to(conf))
+    src = source_kf.vertices[corr.source]
+    return PairData(index, source, target, to(src), to(target_kf.vertices[corr.target]),
+                    to(conf), to(_spread_evenly(src)) if spread_matches and len(src) else None)
+
+
+def _spread_evenly(points: np.ndarray, cell_share: float = 0.03) -> np.ndarray:
+    """Drawing probabilities that share the batch evenly among occupied cells of a grid whose
+    step is 3% of the matches' extent: inverse to the number of matches in one's cell.
+
+    So the matching term is a mean over the surface rather than over the matches. Estimated
+    matches are dense where the shape barely moves and sparse on a swinging limb (where the
+    consistency checks drop more), and uniform draws left V there with a few rows per step.
+    A grid, not a radius search: linear in the number of matches, which may be millions.
+    """
+    step = cell_share * float(np.linalg.norm(np.ptp(points, axis=0))) or 1.0
+    cells = np.floor((points - points.min(0)) / step).astype(np.int64)
+    span = cells.max(0) + 1
+    key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    _, cell, count = np.unique(key, return_inverse=True, return_counts=True)
+    w = 1.0 / count[cell]
+    return w / w.sum()
+
+
+def draw_weighted(p: Tensor | None, n_available: int, n: int, gen: torch.Generator) -> Tensor:
+    """Like ``draw``, with probabilities ``p`` (None: uniform)."""
+    if p is None or n_available == 0:
+        return draw(n_available, n, gen)
+    return torch.multinomial(p, n, replacement=True, generator=gen)
 
 
 def draw(n_available: int, n: int, gen: torch.Generator) -> Tensor:

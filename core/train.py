@@ -99,7 +99,10 @@ def prepare(sequence: Sequence, cfg: TrainConfig,
     normed = [Keyframe(norm.forward(kf.vertices), kf.faces, kf.normals) for kf in seq.keyframes]
     rng = np.random.default_rng(cfg.seed)
     pools = [surface_pool(kf, cfg.pool_size, cfg.near_knn, rng) for kf in normed]
-    pairs = [pair_data(i, normed[i], normed[i + 1], pools[i], pools[i + 1], c)
+    # Measured on bare clouds (docs/method.md, *Matches drawn evenly*); on given matches,
+    # spread as the client chose, it lost on one seed of two.
+    pairs = [pair_data(i, normed[i], normed[i + 1], pools[i], pools[i + 1], c,
+                       spread_matches=given.correspondences[i] is None)
              for i, c in enumerate(seq.correspondences)]
     pts = np.concatenate([kf.vertices for kf in normed])
     lo = torch.tensor(pts.min(0) - cfg.box_margin, dtype=torch.float32)

@@ -39,3 +39,32 @@ def test_a_bare_cloud_is_trained_with_outward_normals_estimated_for_it():
     grad = p / np.array([1.0, 0.6, 1.5]) ** 2
     grad /= np.linalg.norm(grad, axis=1, keepdims=True)
     assert np.mean(np.einsum("ij,ij->i", n, grad) > 0.9) > 0.98
+
+
+def test_matches_are_drawn_evenly_over_the_surface_not_by_where_they_cluster():
+    """900 matches on one small patch and 100 spread over the rest: uniform draws would give
+    the patch 90% of every batch; the density-inverse draw gives each region its room."""
+    import torch
+
+    from core.keyframes import PairCorrespondence
+    from core.sampling import draw_weighted, pair_data
+
+    rng = np.random.default_rng(0)
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.5)
+    v = np.asarray(sphere.vertices)
+    patch = np.argsort(-v[:, 2])[:5]                  # the five vertices nearest the pole
+    rest = rng.choice(np.flatnonzero(v[:, 2] < 0.0), 100, replace=False)
+    src = np.concatenate([np.repeat(patch, 180), rest])
+    kf = Keyframe(v, np.asarray(sphere.faces))
+    pool = surface_pool(kf, 500, 8, rng)
+    assert pair_data(0, kf, kf, pool, pool, PairCorrespondence(src, src)).match_draw is None
+    pair = pair_data(0, kf, kf, pool, pool, PairCorrespondence(src, src), spread_matches=True)
+    assert pair.match_draw is not None and float(pair.match_draw.sum()) == pytest.approx(1.0)
+    drawn = draw_weighted(pair.match_draw, len(src), 20_000, torch.Generator().manual_seed(0))
+    on_patch = float((drawn < 900).float().mean())
+    assert on_patch < 0.15, on_patch  # uniform: 0.90
+    # Every match can still be drawn, and a pair without matches draws none.
+    assert float(pair.match_draw.min()) > 0
+    empty = pair_data(0, kf, kf, pool, pool, PairCorrespondence.none(), spread_matches=True)
+    assert empty.match_draw is None
+    assert len(draw_weighted(empty.match_draw, 0, 16, torch.Generator())) == 0
