@@ -135,10 +135,8 @@ def pool_processes(worker_pid: int) -> list[int]:
 
 def alive(pid: int) -> bool:
     """True while the process runs; a zombie is dead, only not yet waited for."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
-    except (OSError, IndexError):
-        return False
+    from worker.reaper import alive as running
+    return running(pid)
 
 
 def unmatchable_clouds() -> tuple[np.ndarray, np.ndarray]:

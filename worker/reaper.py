@@ -114,11 +114,7 @@ class Reaper:
         log.error("worker %s received %s but did not start it in time: its pool is stuck; "
                   "killing pool processes %s and the worker (pid %d) so that its supervisor "
                   "starts a new one", self.worker, ", ".join(late), victims, self.parent)
-        for pid in [*victims, self.parent]:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        _signal_all([*victims, self.parent], signal.SIGKILL)
 
     def reap(self) -> list[str]:
         """Re-queue expired leases and re-send lost messages; returns the ids sent."""
@@ -146,11 +142,18 @@ class Reaper:
             log.exception("reaper round failed (%d so far)", self.errors)
 
 
-def _alive(pid: int) -> bool:
+def _signal_all(pids: list[int], sig: signal.Signals) -> None:
+    """Send ``sig`` to each process; one already gone is no error."""
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, sig)
+
+
+def alive(pid: int) -> bool:
     """Whether the process runs; a zombie (killed, not yet waited for) does not."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
+    except (FileNotFoundError, ProcessLookupError):  # gone, or going while read
         return False
     except OSError:
         return True
@@ -183,14 +186,12 @@ def run(worker: str, parent: int) -> int:
                     reaper.took(line.strip().decode())
         if os.getppid() != parent:
             return 0
-        if settings.stop_with_pid is not None and not _alive(settings.stop_with_pid):
+        if settings.stop_with_pid is not None and not alive(settings.stop_with_pid):
             log.warning("the process that started worker %s (%d) is gone; stopping the worker",
                         worker, settings.stop_with_pid)
             # As fourdeform serve stops it: the pool processes too, so a job is cut short
             # (and resumed from its checkpoint by the next worker) rather than run unwatched.
-            for pid in [*pool_processes(parent), parent]:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(pid, signal.SIGTERM)
+            _signal_all([*pool_processes(parent), parent], signal.SIGTERM)
             return 0
         if time.monotonic() >= next_round:
             reaper.round(settings.job_start_timeout_s)
