@@ -15,7 +15,9 @@ at t), beside linear interpolation of the same points' true positions at the two
 advected mesh (``kind=advected``, the default where the pair has matches: the nearest key's
 surface from φ carried by V) as the implicit one; SAσ over the keys and the in-betweens; and
 cloud 0 carried to the second key against its true positions there, with landing (what the
-service serves) and by the flow alone. Units are metres; the seconds include the estimation.
+service serves) and by the flow alone, and the share of cloud 0's neighbouring points the flow
+alone tears apart on the way (``metrics.torn_share``). Units are metres; the seconds include
+the estimation.
 ``--inputs scan`` gives the keys as their single-view depth scans instead (``f_scans``, about
 22% of the body seen, depth noise), scored the same way: the carried points against their
 true positions are the figures that mean the same there; the meshes' distances to the whole
@@ -35,7 +37,8 @@ from core.advect import UnmatchedPairs
 from core.config import TrainConfig
 from core.frames import frame_at
 from core.keyframes import Keyframe, PairCorrespondence, Sequence
-from core.metrics import mesh_chamfer_hausdorff, rmse, surface_area, surface_area_std
+from core.metrics import (mesh_chamfer_hausdorff, rmse, surface_area, surface_area_std,
+                          torn_share)
 from core.train import train
 
 from .quality import flow_only, points_on_mesh
@@ -88,15 +91,18 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     try:
         at_end = rmse(frame_at(model, float(times[f1]), "points", source_keyframe=0).vertices,
                       end)
-        at_end_flow = rmse(flow_only(model, lambda: frame_at(
-            model, float(times[f1]), "points", source_keyframe=0)).vertices, end)
+        by_flow = flow_only(model, lambda: frame_at(
+            model, float(times[f1]), "points", source_keyframe=0)).vertices
+        at_end_flow = rmse(by_flow, end)
+        torn = torn_share(clouds[0], by_flow)
     except UnmatchedPairs:
-        at_end = at_end_flow = None
+        at_end = at_end_flow = torn = None
     m = result.matches[0]
     return {"keys": keys, "inputs": inputs, "points": len(clouds[0]), "seconds": seconds,
             "steps": result.steps, "origin": m.origin, "count": m.count, "reason": m.reason,
             "at_end_cm": None if at_end is None else 100 * at_end,
             "at_end_flow_cm": None if at_end_flow is None else 100 * at_end_flow,
+            "torn": torn,
             **{k: float(np.mean(v)) if v else None for k, v in rows.items()},
             **{f"{k}sa": surface_area_std(v) if v else None for k, v in areas.items()}}
 
@@ -108,8 +114,8 @@ def table(results: list[dict]) -> str:
            "| linear CD ×10⁴ | implicit / advected × linear | implicit HD ×10² "
            "| advected HD ×10² | linear HD ×10² | SAσ ×10 implicit / advected / linear / true "
            "| cloud 0 carried P-RMSE (cm) | linear (cm) | × linear | at the second key (cm) "
-           "| flow only, no landing (cm) |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| flow only, no landing (cm) | torn by the flow |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         matches = f"{r['origin']} {r['count']:,}" + (f" ({r['reason']})" if r["reason"] else "")
         sa = " / ".join(fmt(r[k + "sa"], 10, 3) for k in ("", "adv_", "lin_", "true_"))
@@ -120,7 +126,8 @@ def table(results: list[dict]) -> str:
             f"| {ratio(r['cd'], r['lin_cd'])} / {ratio(r['adv_cd'], r['lin_cd'])} "
             f"| {fmt(r['hd'], 1e2)} | {fmt(r['adv_hd'], 1e2)} | {fmt(r['lin_hd'], 1e2)} | {sa} "
             f"| {fmt(r['p'], 100)} | {fmt(r['lin_p'], 100)} | {ratio(r['p'], r['lin_p'])} "
-            f"| {fmt(r['at_end_cm'])} | {fmt(r['at_end_flow_cm'])} |")
+            f"| {fmt(r['at_end_cm'])} | {fmt(r['at_end_flow_cm'])} "
+            f"| {fmt(r['torn'], 100, 1)}{'' if r['torn'] is None else '%'} |")
     return "\n".join(out)
 
 

@@ -66,3 +66,27 @@ def surface_area_std(areas: list[float] | np.ndarray) -> float:
 
 def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(((np.asarray(a) - np.asarray(b)) ** 2).sum(-1).mean()))
+
+
+def torn_share(before: np.ndarray, after: np.ndarray, neighbours: int = 8,
+               factor: float = 1.5) -> float:
+    """Share of nearest-neighbour pairs of ``before`` whose distance after a map changed by
+    more than ``factor`` (either way) relative to the median change, so a rigid motion or a
+    uniform scaling scores 0.
+
+    A body's motion is close to isometric on its surface, so a flow that follows right
+    matches moves neighbours together and one that follows a limb matched to the wrong place
+    stretches or crushes the surface around it; but a flow that cannot yet follow a hard
+    motion stretches it too, so this is a measurement and not a gate (docs/method.md,
+    *Telling them apart by what the flow does with them*).
+    """
+    before, after = np.asarray(before, np.float64), np.asarray(after, np.float64)
+    if len(before) != len(after):
+        raise ValueError("before and after must hold the same points")
+    if len(before) <= neighbours:
+        return 0.0
+    _, idx = cKDTree(before).query(before, neighbours + 1)
+    d0 = np.linalg.norm(before[idx[:, 1:]] - before[:, None], axis=2)
+    d1 = np.linalg.norm(after[idx[:, 1:]] - after[:, None], axis=2)
+    change = np.log(np.maximum(d1, 1e-12) / np.maximum(d0, 1e-12))
+    return float(np.mean(np.abs(change - np.median(change)) > np.log(factor)))

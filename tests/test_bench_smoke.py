@@ -107,3 +107,4 @@ def test_cloud_benchmark_scores_both_meshes_and_the_carried_cloud(shared_data, c
     assert cells[3].startswith(("estimated", "none"))
     if cells[3].startswith("estimated"):                  # a matched pair is advected too
         assert float(cells[6]) > 0 and all(float(x) > 0 for x in cells[12].split(" / "))
+        assert 0.0 <= float(cells[18].rstrip("%")) <= 100.0    # the flow's torn share
