@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 
 from client import Client, ProblemError
-from core.cli import read_correspondence_files
+from core.cli import parse_weights, read_correspondence_files
 from core.io import read_keyframe_file, write_frame
 
 
@@ -56,6 +56,9 @@ def train(api: Client, args: argparse.Namespace) -> int:
                "unreliable_matches": args.unreliable_matches}
     options |= {k: v for k, v in (("budget_s", args.budget_s), ("steps", args.steps))
                 if v is not None}
+    weights = parse_weights(args.weight)
+    if weights:
+        options["weights"] = weights
     seq = api.upload(args.keyframes, args.times, corr, args.corr_fraction, options)
     print(f"sequence {seq['id']} queued on {args.server}", file=sys.stderr)
     body = api.wait(seq["id"])

@@ -9,18 +9,34 @@ from __future__ import annotations
 
 import hashlib
 import io
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from core.config import PRESETS, TrainConfig, preset
+from core.config import MAX_REGULARISER_WEIGHT, PRESETS, LossWeights, TrainConfig, preset
 from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
                             same_order_correspondence, subsample_correspondence)
 
 from .webhooks import WebhookSpec
 
 MAX_BUDGET_S = 3600.0
+
+
+def _regulariser_weight(name: str, what: str) -> Any:
+    return Field(None, ge=0, le=MAX_REGULARISER_WEIGHT, allow_inf_nan=False,
+                 description=f"{what}; default {getattr(LossWeights(), name):g}")
+
+
+class RegulariserWeights(BaseModel):
+    """Weights of the paper's regularisers of V; the defaults are in ``core.config``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    smoothness: float | None = _regulariser_weight("smoothness", "‖(−αΔ + I)V‖²")
+    volume: float | None = _regulariser_weight("volume", "|div V|")
+    distortion: float | None = _regulariser_weight("distortion", "J2 of the strain rate")
+    stretching: float | None = _regulariser_weight("stretching", "tangential stretching")
 
 
 class SequenceOptions(BaseModel):
@@ -39,6 +55,10 @@ class SequenceOptions(BaseModel):
         None, description="the keyframes' up axis, for viewers; default: the axis along "
                           "which the first keyframe is clearly longest (a standing body's "
                           "height), else y")
+    weights: RegulariserWeights | None = Field(
+        None, description="re-weigh the velocity field's regularisers: lower rigidity follows "
+                          "the matches more freely, higher keeps limbs stiffer and areas "
+                          "steadier (README, Limits)")
 
 
 class Manifest(BaseModel):
@@ -125,7 +145,10 @@ def train_config(options: dict) -> TrainConfig:
         overrides["budget_s"] = opts.budget_s
     if opts.steps is not None:
         overrides["steps"] = opts.steps
-    return preset(opts.preset, **overrides)
+    cfg = preset(opts.preset, **overrides)
+    if opts.weights is not None:
+        cfg = cfg.with_regularisers(**opts.weights.model_dump(exclude_none=True))
+    return cfg
 
 
 def keyframe_summary(kf: Keyframe, name: str) -> dict:

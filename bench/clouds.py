@@ -2,7 +2,7 @@
 
     python -m bench.clouds [--data ../shared/data/human-13k] [--keys 0,1] [--budget 120]
                            [--resolution 128] [--seed 0] [--correspondences estimated|none]
-                           [--inputs pc|scan]
+                           [--inputs pc|scan] [--weight NAME=VALUE]...
 
 Two keyframes of ``a_motion`` given as their shipped bare clouds (``key_0k_pc.ply``:
 independent surface samples, no faces, no matches), trained with the default configuration
@@ -34,6 +34,7 @@ import numpy as np
 import trimesh
 
 from core.advect import UnmatchedPairs
+from core.cli import parse_weights
 from core.config import TrainConfig
 from core.frames import frame_at
 from core.keyframes import Keyframe, PairCorrespondence, Sequence
@@ -45,7 +46,8 @@ from .quality import flow_only, points_on_mesh
 
 
 def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed: int,
-        matches: str = "estimated", inputs: str = "pc") -> dict:
+        matches: str = "estimated", inputs: str = "pc",
+        weights: dict[str, float] | None = None) -> dict:
     a = data / "a_motion"
     faces = np.load(data / "faces.npy")
     verts = np.load(a / "verts_mocap.npy")
@@ -56,7 +58,8 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
                                       process=False).vertices) for k in keys]
     gt0 = dict(np.load(folder / f"key_{keys[0]:02d}_{suffix}_gt.npz"))
     corr = [None] if matches == "estimated" else [PairCorrespondence.none()]
-    cfg = TrainConfig(budget_s=budget, steps=100_000, seed=seed)
+    cfg = TrainConfig(budget_s=budget, steps=100_000, seed=seed).with_regularisers(
+        **(weights or {}))
     t0 = time.perf_counter()
     result = train(Sequence([Keyframe(c) for c in clouds], times[key_frames], corr), cfg)
     seconds = time.perf_counter() - t0
@@ -141,12 +144,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--correspondences", choices=["estimated", "none"], default="estimated")
     ap.add_argument("--inputs", choices=["pc", "scan"], default="pc",
                     help="the keys' shipped bare clouds, or their single-view depth scans")
+    ap.add_argument("--weight", action="append", metavar="NAME=VALUE",
+                    help="re-weigh a regulariser of V, as `fourdeform train --weight`")
     args = ap.parse_args(argv)
     if not (args.data / "a_motion").exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
     keys = tuple(int(k) for k in args.keys.split(","))
     print(table([run(args.data, keys, args.budget, args.resolution, args.seed,
-                     args.correspondences, args.inputs)]))
+                     args.correspondences, args.inputs, parse_weights(args.weight))]))
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@
         [--scenarios pair,sequence,large,non_isometric,partial,topology,scans]
         [--budget 120] [--fraction 0.1] [--resolution 128]
         [--correspondences truth|estimated|both|none] [--pictures bench/out]
+        [--weight NAME=VALUE]...
 
 For each scenario it trains one model, with the ground-truth correspondences subsampled to
 ``--fraction`` or with estimated ones, and prints markdown tables: CD (×10⁴), HD (×10²),
@@ -31,6 +32,7 @@ import numpy as np
 import torch
 import trimesh
 
+from core.cli import parse_weights
 from core.config import TrainConfig
 from core.advect import advect_normalised
 from core.frames import Frame, deform, frame_at
@@ -122,7 +124,8 @@ def points_on_mesh(verts: np.ndarray, faces: np.ndarray, gt) -> np.ndarray:
 
 
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
-        matches: str = "truth", pictures: Path | None = None) -> dict:
+        matches: str = "truth", pictures: Path | None = None,
+        weights: dict[str, float] | None = None) -> dict:
     """``matches``: "truth" (``fraction`` of the true ones), "estimated" or "none"."""
     rng = np.random.default_rng(seed)
     kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
@@ -132,7 +135,8 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             }[matches]()
     name = sc.name + {"truth": "", "estimated": " (estimated corr.)",
                       "none": " (no corr.)"}[matches]
-    cfg = TrainConfig(budget_s=budget * (len(kfs) - 1), steps=100000, seed=seed)
+    cfg = TrainConfig(budget_s=budget * (len(kfs) - 1), steps=100000,
+                      seed=seed).with_regularisers(**(weights or {}))
     t0 = time.perf_counter()
     try:
         result = train(Sequence(kfs, sc.key_times, corr), cfg)
@@ -285,7 +289,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pictures", type=Path, help="write a PNG per scenario into this folder")
     ap.add_argument("--json", type=Path, help="also write the raw results here")
+    ap.add_argument("--weight", action="append", metavar="NAME=VALUE",
+                    help="re-weigh a regulariser of V, as `fourdeform train --weight`")
     args = ap.parse_args(argv)
+    weights = parse_weights(args.weight)
     if not args.data.exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
     results = []
@@ -293,7 +300,7 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.scenarios.split(","):
         for matches in modes:
             r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
-                    args.seed, matches, args.pictures)
+                    args.seed, matches, args.pictures, weights)
             results.append(r)
             print(table([r]), flush=True)
     print("\n" + table(results))

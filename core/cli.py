@@ -3,6 +3,7 @@
     fourdeform train KEYFRAME_FILE... -o MODEL [--times T...] [--corr FILE]... [--same-order]
                      [--no-corr] [--unreliable-matches train_without|refuse]
                      [--corr-fraction F] [--budget-s S] [--preset draft|default|high]
+                     [--weight NAME=VALUE]...
     fourdeform frame MODEL --t T [--kind mesh|points|advected] [--resolution R]
                      [--points FILE [--keyframe K]] -o OUT_FILE
     fourdeform animate MODEL [--t0 T0] [--t1 T1] [--fps F] [--kind K] -o OUT.glb
@@ -38,6 +39,23 @@ def read_correspondence_files(paths: list[str], n_pairs: int) -> list[PairCorres
     if len(paths) != n_pairs:
         raise InvalidInput(f"--corr must be given once per consecutive pair ({n_pairs})")
     return [read_correspondence_file(Path(p)) for p in paths]
+
+
+def parse_weights(items: list[str] | None) -> dict[str, float]:
+    """``--weight NAME=VALUE`` options (regularisers of V, ``config.REGULARISERS``), checked."""
+    from .config import TrainConfig
+
+    weights: dict[str, float] = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        try:
+            weights[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise InvalidInput(f"--weight {item!r}: expected NAME=VALUE, e.g. distortion=0.02")
+    TrainConfig().with_regularisers(**weights)  # unknown names and bad values stop here
+    return weights
 
 
 def _progress_printer(every_s: float = 5.0):
@@ -76,7 +94,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         overrides["budget_s"] = args.budget_s
     if args.steps is not None:
         overrides["steps"] = args.steps
-    cfg = preset(args.preset, **overrides)
+    cfg = preset(args.preset, **overrides).with_regularisers(**parse_weights(args.weight))
     seq = Sequence(keyframes, None if args.times is None else np.asarray(args.times), corr)
     t0 = time.perf_counter()
     result = train(seq, cfg, on_progress=_progress_printer())
@@ -139,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, help="maximum optimiser steps")
     t.add_argument("--preset", default="default", help="draft, default or high")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--weight", action="append", metavar="NAME=VALUE",
+                   help="re-weigh a regulariser of the velocity field (smoothness, volume, "
+                        "distortion, stretching), e.g. distortion=0.02; repeatable")
     t.set_defaults(func=cmd_train)
 
     f = sub.add_parser("frame", help="write the shape at time t")

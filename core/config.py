@@ -7,10 +7,17 @@ are pair-local (s ∈ [0, 1] between keyframes k and k+1).
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 NORMALISED_HALF_EXTENT = 0.8
+
+# The paper's regularisers of V, the weights a caller may change. Which balance of rigidity
+# against following the matches suits a motion is a trade-off the benchmarks measure (README,
+# *Limits*), so it is a setting and not only a constant of ours.
+REGULARISERS = ("smoothness", "volume", "distortion", "stretching")
+MAX_REGULARISER_WEIGHT = 1e4
 
 
 @dataclass(frozen=True)
@@ -107,6 +114,18 @@ class TrainConfig:
 
     def with_overrides(self, **changes: Any) -> "TrainConfig":
         return replace(self, **changes)
+
+    def with_regularisers(self, **weights: float) -> "TrainConfig":
+        """The same config with some of ``REGULARISERS`` re-weighted (finite, ≥ 0)."""
+        unknown = sorted(set(weights) - set(REGULARISERS))
+        if unknown:
+            raise ValueError(f"unknown regulariser(s) {', '.join(unknown)}; "
+                             f"choose from {', '.join(REGULARISERS)}")
+        for name, value in weights.items():
+            if not (math.isfinite(value) and 0.0 <= value <= MAX_REGULARISER_WEIGHT):
+                raise ValueError(f"weight of {name} must be between 0 and "
+                                 f"{MAX_REGULARISER_WEIGHT:g}, got {value!r}")
+        return replace(self, weights=replace(self.weights, **weights))
 
 
 def _unknown_keys(kind: type, data: dict[str, Any]) -> list[str]:

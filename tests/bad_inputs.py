@@ -133,6 +133,8 @@ def corpus():
     yield "budget too long", good, json.dumps({"options": {"budget_s": 1e9}})
     yield "unknown preset", good, json.dumps({"options": {"preset": "ultra"}})
     yield "steps too few", good, json.dumps({"options": {"steps": 1}})
+    yield "negative weight", good, json.dumps({"options": {"weights": {"distortion": -1}}})
+    yield "unknown weight", good, json.dumps({"options": {"weights": {"rigidity": 1}}})
 
 
 # What each refusal must tell the client (a part of its detail); every one is a 422.
@@ -197,4 +199,6 @@ EXPECTED = {
     'budget too long': 'options.budget_s: Input should be less than or equal to 3600',
     'unknown preset': "options.preset: Input should be 'draft', 'default' or 'high'",
     'steps too few': 'options.steps: Input should be greater than or equal to 10',
+    'negative weight': 'options.weights.distortion: Input should be greater than or equal to 0',
+    'unknown weight': 'options.weights.rigidity: Extra inputs are not permitted',
 }

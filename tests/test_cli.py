@@ -6,6 +6,8 @@ import sys
 import numpy as np
 import trimesh
 
+from core import artifact
+from core.config import LossWeights
 from core.io import read_keyframe_file
 from service_harness import unmatchable_clouds
 
@@ -27,7 +29,11 @@ def test_train_then_frames_of_every_kind(tmp_path):
     model = tmp_path / "model.fdm"
     trained = _run("train", str(tmp_path / "k0.ply"), str(tmp_path / "k1.obj"), "-o",
                    str(model), "--corr", str(tmp_path / "corr.npy"), "--corr-fraction", "0.5",
-                   "--steps", "80", "--budget-s", "60", "--times", "0", "10")
+                   "--steps", "80", "--budget-s", "60", "--times", "0", "10",
+                   "--weight", "distortion=0.5", "--weight", "stretching=0.125")
+    weights = artifact.loads(model.read_bytes()).config.weights
+    assert (weights.distortion, weights.stretching) == (0.5, 0.125)
+    assert weights.volume == LossWeights().volume      # the others keep their defaults
     assert f"pair 0→1: {len(m.vertices) // 2} given matches" in trained.stderr
     assert model.stat().st_size > 1000
     _run("frame", str(model), "--t", "5", "--kind", "points", "-o", str(tmp_path / "p.ply"))
@@ -61,6 +67,12 @@ def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path):
                 str(tmp_path / "m"), check=False)
     assert proc.returncode == 2
     assert "bad.ply" in proc.stderr and "Traceback" not in proc.stderr
+    for weight, said in (("rigidity=1", "unknown regulariser(s) rigidity"),
+                         ("distortion", "expected NAME=VALUE"),
+                         ("volume=-1", "weight of volume must be between 0 and 10000")):
+        proc = _run("train", str(tmp_path / "ok.xyz"), str(tmp_path / "ok.xyz"), "-o",
+                    str(tmp_path / "m"), "--weight", weight, check=False)
+        assert proc.returncode == 2 and said in proc.stderr and "Traceback" not in proc.stderr
     proc = _run("frame", str(tmp_path / "ok.xyz"), "--t", "0", "-o", str(tmp_path / "o.ply"),
                 check=False)
     assert proc.returncode == 2 and "not a fourdeform model" in proc.stderr

@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 from client import Client, ProblemError
+from core import artifact
 from service_harness import Service, unmatchable_clouds
 
 DRAFT = {"preset": "draft", "budget_s": 4}
@@ -87,11 +88,13 @@ def test_the_command_line_trains_and_queries_through_the_service(service, sphere
     trimesh.Trimesh(sphere.vertices + [0.3, 0, 0], sphere.faces).export(tmp_path / "k1.ply")
     server = ["--server", service.url, "--api-key", "s3cret"]
     trained = _cli("train", str(tmp_path / "k0.ply"), str(tmp_path / "k1.ply"), "--same-order",
-                   "--preset", "draft", "--budget-s", "4", "-o", str(tmp_path / "m.fdm"), *server)
+                   "--preset", "draft", "--budget-s", "4", "-o", str(tmp_path / "m.fdm"),
+                   "--weight", "volume=0.375", *server)
     assert trained.returncode == 0, trained.stderr
     sid = trained.stdout.strip()
     assert "pair 0→1: 162 given matches" in trained.stderr
     assert (tmp_path / "m.fdm").read_bytes().startswith(b"4DEFORM")
+    assert artifact.loads((tmp_path / "m.fdm").read_bytes()).config.weights.volume == 0.375
     got = _cli("frame", sid, "--t", "0.5", "--kind", "points", "-o", str(tmp_path / "p.npy"),
                *server)
     assert got.returncode == 0, got.stderr
