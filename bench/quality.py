@@ -4,7 +4,7 @@
         [--scenarios pair,sequence,large,non_isometric,partial,topology,scans]
         [--budget 120] [--fraction 0.1] [--resolution 128]
         [--correspondences truth|estimated|both|none] [--pictures bench/out]
-        [--weight NAME=VALUE]...
+        [--weight NAME=VALUE]...  (e.g. distortion=0.2, the weights before 2026-12-17)
 
 For each scenario it trains one model, with the ground-truth correspondences subsampled to
 ``--fraction`` or with estimated ones, and prints markdown tables: CD (×10⁴), HD (×10²),

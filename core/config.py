@@ -44,8 +44,10 @@ class LossWeights:
     matching: float = 200.0          # ‖Φ(x_k) − y_{k+1}‖² on corresponded points
     smoothness: float = 0.5          # ‖(−αΔ + I)V‖²
     volume: float = 0.1              # |div V|
-    distortion: float = 0.2          # J2 of D = ½(∇V + ∇Vᵀ)
-    stretching: float = 0.05         # ‖P(h∇Vᵀ∇V + ∇V + ∇Vᵀ)P‖_F
+    # A tenth of the rigidity first used (0.2, 0.05): stiffer, the flow swung limbs about
+    # their joints where captured ones bend (docs/method.md, Schedule; README, Quality).
+    distortion: float = 0.02         # J2 of D = ½(∇V + ∇Vᵀ)
+    stretching: float = 0.005        # ‖P(h∇Vᵀ∇V + ∇V + ∇Vᵀ)P‖_F
     continuity: float = 10.0         # ‖V_k(x, 1) − V_{k+1}(x, 0)‖² at shared keyframes
     level_set: float = 20.0          # (∂sφ + V·∇φ + λφR)²
     surface: float = 100.0           # |φ| on keyframe samples
