@@ -43,7 +43,7 @@ def read_correspondence_files(paths: list[str], n_pairs: int) -> list[PairCorres
 
 def parse_weights(items: list[str] | None) -> dict[str, float]:
     """``--weight NAME=VALUE`` options (regularisers of V, ``config.REGULARISERS``), checked."""
-    from .config import TrainConfig
+    from .config import check_regularisers
 
     weights: dict[str, float] = {}
     for item in items or []:
@@ -54,7 +54,7 @@ def parse_weights(items: list[str] | None) -> dict[str, float]:
             sep = ""
         if not sep:
             raise InvalidInput(f"--weight {item!r}: expected NAME=VALUE, e.g. distortion=0.02")
-    TrainConfig().with_regularisers(**weights)  # unknown names and bad values stop here
+    check_regularisers(weights)  # before a remote upload, not only when training starts
     return weights
 
 

@@ -118,16 +118,21 @@ class TrainConfig:
         return replace(self, **changes)
 
     def with_regularisers(self, **weights: float) -> "TrainConfig":
-        """The same config with some of ``REGULARISERS`` re-weighted (finite, ≥ 0)."""
-        unknown = sorted(set(weights) - set(REGULARISERS))
-        if unknown:
-            raise ValueError(f"unknown regulariser(s) {', '.join(unknown)}; "
-                             f"choose from {', '.join(REGULARISERS)}")
-        for name, value in weights.items():
-            if not (math.isfinite(value) and 0.0 <= value <= MAX_REGULARISER_WEIGHT):
-                raise ValueError(f"weight of {name} must be between 0 and "
-                                 f"{MAX_REGULARISER_WEIGHT:g}, got {value!r}")
+        """The same config with some of ``REGULARISERS`` re-weighted."""
+        check_regularisers(weights)
         return replace(self, weights=replace(self.weights, **weights))
+
+
+def check_regularisers(weights: dict[str, float]) -> None:
+    """Refuse names outside ``REGULARISERS`` and weights outside [0, MAX_REGULARISER_WEIGHT]."""
+    unknown = sorted(set(weights) - set(REGULARISERS))
+    if unknown:
+        raise ValueError(f"unknown regulariser(s) {', '.join(unknown)}; "
+                         f"choose from {', '.join(REGULARISERS)}")
+    for name, value in weights.items():
+        if not (math.isfinite(value) and 0.0 <= value <= MAX_REGULARISER_WEIGHT):
+            raise ValueError(f"weight of {name} must be between 0 and "
+                             f"{MAX_REGULARISER_WEIGHT:g}, got {value!r}")
 
 
 def _unknown_keys(kind: type, data: dict[str, Any]) -> list[str]:

@@ -7,7 +7,9 @@ import sqlite3
 
 import pytest
 
+from app.sequences import RegulariserWeights
 from bad_inputs import EXPECTED, GOOD, GOOD2, corpus
+from core.config import REGULARISERS
 from service_harness import Service, upload
 
 CASES = list(corpus())
@@ -31,6 +33,10 @@ def _stored(api) -> tuple[int, int]:
 def test_corpus_is_large_enough_and_every_case_has_its_expected_answer():
     assert len(CASES) >= 50
     assert sorted(EXPECTED) == sorted(label for label, _, _ in CASES)
+
+
+def test_the_manifest_offers_exactly_the_regularisers_core_accepts():
+    assert set(RegulariserWeights.model_fields) == set(REGULARISERS)
 
 
 @pytest.mark.parametrize("label,files,manifest", CASES, ids=[c[0] for c in CASES])
