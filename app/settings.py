@@ -59,6 +59,11 @@ class Settings(BaseSettings):
         "", description="embedded mode: the CPUs the worker runs on (e.g. '1' or '2-3'); the "
                         "API gets the others, so frames never wait behind training. Empty: "
                         "both share every CPU")
+    worker_nice: int = Field(
+        10, ge=0, le=19,
+        description="niceness of the processes that train (0: the API's priority; 19: the "
+                    "lowest): where the API shares CPUs with training (embedded mode, one "
+                    "node), frames are answered first and training takes what is left")
     stop_with_pid: int | None = Field(
         None, description="embedded mode, set by fourdeform serve for its worker: the worker "
                           "stops when this process is gone, even one killed with SIGKILL")

@@ -1,6 +1,7 @@
 """Service load run: frame requests against the embedded service while a job trains.
 
     python -m bench.load [--requests 200] [--concurrency 4] [--max-s 120] [--pin-cores]
+                         [--worker-nice N]
 
 Starts ``fourdeform serve`` on a free loopback port with a fresh data directory, trains one
 small sequence to ``ready``, starts a second, longer job, and while that one trains sends
@@ -114,6 +115,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--train-s", type=float, default=90.0, help="budget of the job under load")
     ap.add_argument("--pin-cores", action="store_true",
                     help="worker on core 1, API on the others (FOURDEFORM_WORKER_CPUS=1)")
+    ap.add_argument("--worker-nice", type=int, default=None,
+                    help="FOURDEFORM_WORKER_NICE for the service (0: training at the API's "
+                         "priority; default: the setting's default)")
     args = ap.parse_args(argv)
 
     port = _free_port()
@@ -124,6 +128,8 @@ def main(argv: list[str] | None = None) -> None:
         if len(os.sched_getaffinity(0)) < 2:
             raise SystemExit("--pin-cores needs at least two cores")
         env["FOURDEFORM_WORKER_CPUS"] = "1"
+    if args.worker_nice is not None:
+        env["FOURDEFORM_WORKER_NICE"] = str(args.worker_nice)
     log = open(os.path.join(data, "service.log"), "w")  # noqa: SIM115 (lives as long as the server)
     server = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
                                "--data-dir", data], env=env, start_new_session=True,
@@ -181,6 +187,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"embedded service on loopback, frames of a 6,146-vertex mesh, "
           f"{args.concurrency} concurrent clients, "
           f"{'worker on core 1 and API on the others, ' if args.pin_cores else ''}"
+          f"training at niceness {env.get('FOURDEFORM_WORKER_NICE', 'default')}, "
           f"while sequence {busy[:8]} trained (status {after['status']}, "
           f"steps {step_before} → {after['progress'].get('step')} from before the "
           f"{load_s:.0f} s of load to 6 s after it)\n")

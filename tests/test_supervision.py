@@ -81,6 +81,35 @@ def test_the_reaper_is_a_process_of_its_own_and_not_a_thread_of_the_worker(servi
         assert len(threads) == 1, f"the Celery parent runs {len(threads)} threads"
 
 
+def _niceness(pid: int) -> set[int]:
+    """The niceness of every thread of a process (on Linux it is per thread)."""
+    return {os.getpriority(os.PRIO_PROCESS, int(tid)) for tid in os.listdir(f"/proc/{pid}/task")}
+
+
+def test_pool_processes_train_at_a_lower_priority_than_the_worker_and_its_reaper(service):
+    # An API on the same CPUs answers frames first; the parent, which talks to the broker,
+    # and the reaper, which must notice a dead worker, keep the ordinary priority.
+    pid = service.worker.pid
+    pool = _idle_pool_process(pid)
+    assert _niceness(pool) == {10}
+    reapers = [c for c in children(pid) if c != pool]
+    assert reapers and all(_niceness(r) == {0} for r in reapers)
+    assert _niceness(pid) == {0}
+
+
+def test_threads_started_after_lowering_the_priority_take_it():
+    # Why it is done before torch starts its intra-op threads.
+    script = ("import os; from worker.celery_app import lower_priority; "
+              "lower_priority(7); lower_priority(3); import torch; torch.set_num_threads(2); "
+              "a = torch.rand(512, 512); [a @ a for _ in range(20)]; "
+              "print(len(os.listdir('/proc/self/task')), sorted({os.getpriority("
+              "os.PRIO_PROCESS, int(t)) for t in os.listdir('/proc/self/task')}))")
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                         text=True, check=True, env=dict(os.environ, OMP_NUM_THREADS="2"))
+    threads, nice = out.stdout.split(maxsplit=1)
+    assert int(threads) >= 2 and nice.strip() == "[7]"  # never raised back: that needs privileges
+
+
 def test_a_worker_whose_pool_never_starts_its_job_is_stopped_and_the_job_survives(service):
     with service.client() as c:
         _wait_ready(c)

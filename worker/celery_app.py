@@ -63,8 +63,19 @@ WORKER_NAME = f"{socket.gethostname()}:{os.getpid()}"
 _reaper: subprocess.Popen | None = None
 
 
+def lower_priority(nice: int) -> None:
+    """Run this thread, and the threads it starts from now on, at niceness ``nice`` or lower
+    priority; never raises it (that needs privileges)."""
+    current = os.getpriority(os.PRIO_PROCESS, 0)
+    if nice > current:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+
+
 @worker_process_init.connect
 def _init_child(**_kwargs) -> None:
+    # First, before torch starts its threads: on Linux niceness is per thread, and threads
+    # take their creator's.
+    lower_priority(settings.worker_nice)
     from core.runtime import configure_torch
     import torch
 
