@@ -2,6 +2,7 @@
 
     python -m bench.extrapolation --data ../shared/data/human-13k [--keys 0,1]
         [--budget 120] [--fraction 0.1] [--reach 0.34] [--resolution 128] [--seed 0]
+        [--weight NAME=VALUE]...
 
 Trains on two keyframes of the motion clip (``a_motion``, 10% of the true matches by
 default) and, at every captured frame within ``--reach`` key steps (the first third, by
@@ -20,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.cli import parse_weights
 from core.config import TrainConfig
 from core.frames import frame_at
 from core.keyframes import Keyframe, PairCorrespondence, Sequence, subsample_correspondence
@@ -43,7 +45,7 @@ def baselines(x0: np.ndarray, x1: np.ndarray, t0: float, t1: float,
 
 
 def run(data: Path, keys: tuple[int, int], budget: float, fraction: float, reach: float,
-        resolution: int, seed: int) -> list[dict]:
+        resolution: int, seed: int, weights: dict[str, float] | None = None) -> list[dict]:
     a = data / "a_motion"
     faces = np.load(data / "faces.npy")
     verts = np.load(a / "verts_mocap.npy")
@@ -54,7 +56,8 @@ def run(data: Path, keys: tuple[int, int], budget: float, fraction: float, reach
     rng = np.random.default_rng(seed)
     idx = np.arange(len(x0))
     corr = subsample_correspondence(PairCorrespondence(idx, idx), fraction, rng)
-    cfg = TrainConfig(budget_s=budget, steps=100000, seed=seed)
+    cfg = TrainConfig(budget_s=budget, steps=100000, seed=seed).with_regularisers(
+        **(weights or {}))
     model = train(Sequence([Keyframe(x0, faces), Keyframe(x1, faces)], np.array([t0, t1]),
                            [corr]), cfg).model
     rows = []
@@ -95,12 +98,14 @@ def main(argv: list[str] | None = None) -> None:
                     help="score frames up to this many key steps beyond the keyframes")
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--weight", action="append", metavar="NAME=VALUE",
+                    help="re-weigh a regulariser of V, as `fourdeform train --weight`")
     args = ap.parse_args(argv)
     if not args.data.exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
     k0, k1 = (int(k) for k in args.keys.split(","))
     rows = run(args.data, (k0, k1), args.budget, args.fraction, args.reach, args.resolution,
-               args.seed)
+               args.seed, parse_weights(args.weight))
     print(table(rows))
 
 
