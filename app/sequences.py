@@ -14,7 +14,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from core.config import MAX_REGULARISER_WEIGHT, PRESETS, LossWeights, TrainConfig, preset
+from core.config import (CLOUD_ACCELERATION, MAX_REGULARISER_WEIGHT, PRESETS, LossWeights,
+                         TrainConfig, preset)
 from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
                             same_order_correspondence, subsample_correspondence)
 
@@ -23,13 +24,15 @@ from .webhooks import WebhookSpec
 MAX_BUDGET_S = 3600.0
 
 
-def _regulariser_weight(name: str, what: str) -> Any:
+def _regulariser_weight(name: str, what: str, default: str | None = None) -> Any:
+    default = default or format(getattr(LossWeights(), name), "g")
     return Field(None, ge=0, le=MAX_REGULARISER_WEIGHT, allow_inf_nan=False,
-                 description=f"{what}; default {getattr(LossWeights(), name):g}")
+                 description=f"{what}; default {default}")
 
 
 class RegulariserWeights(BaseModel):
-    """Weights of the paper's regularisers of V; the defaults are in ``core.config``."""
+    """Weights of the regularisers of V (the paper's four and our acceleration term);
+    the defaults are in ``core.config``."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -37,6 +40,9 @@ class RegulariserWeights(BaseModel):
     volume: float | None = _regulariser_weight("volume", "|div V|")
     distortion: float | None = _regulariser_weight("distortion", "J2 of the strain rate")
     stretching: float | None = _regulariser_weight("stretching", "tangential stretching")
+    acceleration: float | None = _regulariser_weight(
+        "acceleration", "‖DV/Ds‖² along the flow (ours, not the paper's): steadier paths",
+        f"{CLOUD_ACCELERATION:g} where a keyframe is a bare point cloud, else 0")
 
 
 class SequenceOptions(BaseModel):

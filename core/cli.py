@@ -159,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--weight", action="append", metavar="NAME=VALUE",
                    help="re-weigh a regulariser of the velocity field (smoothness, volume, "
-                        "distortion, stretching), e.g. distortion=0.02; repeatable")
+                        "distortion, stretching, acceleration), e.g. distortion=0.02; "
+                        "repeatable")
     t.set_defaults(func=cmd_train)
 
     f = sub.add_parser("frame", help="write the shape at time t")

@@ -13,11 +13,15 @@ from typing import Any
 
 NORMALISED_HALF_EXTENT = 0.8
 
-# The paper's regularisers of V, the weights a caller may change. Which balance of rigidity
-# against following the matches suits a motion is a trade-off the benchmarks measure (README,
-# *Limits*), so it is a setting and not only a constant of ours.
-REGULARISERS = ("smoothness", "volume", "distortion", "stretching")
+# The regularisers of V (the paper's four and our acceleration term), the weights a caller
+# may change. Which balance of rigidity against following the matches suits a motion is a
+# trade-off the benchmarks measure (README, *Limits*), so it is a setting and not only a
+# constant of ours.
+REGULARISERS = ("smoothness", "volume", "distortion", "stretching", "acceleration")
 MAX_REGULARISER_WEIGHT = 1e4
+# Measured to help where the matches are estimated on bare clouds and to cost area steadiness
+# on meshes (docs/method.md, *A steadier path*): the default weight of acceleration there.
+CLOUD_ACCELERATION = 10.0
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,9 @@ class LossWeights:
     # their joints where captured ones bend (docs/method.md, Schedule; README, Quality).
     distortion: float = 0.02         # J2 of D = ½(∇V + ∇Vᵀ)
     stretching: float = 0.005        # ‖P(h∇Vᵀ∇V + ∇V + ∇Vᵀ)P‖_F
+    # ‖DV/Ds‖² of the carried points along the flow. None: CLOUD_ACCELERATION where a keyframe
+    # is a bare point cloud, else 0 (docs/method.md, *A steadier path*).
+    acceleration: float | None = None
     continuity: float = 10.0         # ‖V_k(x, 1) − V_{k+1}(x, 0)‖² at shared keyframes
     level_set: float = 20.0          # (∂sφ + V·∇φ + λφR)²
     surface: float = 100.0           # |φ| on keyframe samples
@@ -116,6 +123,14 @@ class TrainConfig:
 
     def with_overrides(self, **changes: Any) -> "TrainConfig":
         return replace(self, **changes)
+
+    def for_keyframes(self, any_cloud: bool) -> "TrainConfig":
+        """The same config with the acceleration weight decided, if it was left to the
+        keyframes: ``CLOUD_ACCELERATION`` when one of them is a bare point cloud, else 0."""
+        if self.weights.acceleration is not None:
+            return self
+        weight = CLOUD_ACCELERATION if any_cloud else 0.0
+        return replace(self, weights=replace(self.weights, acceleration=weight))
 
     def with_regularisers(self, **weights: float) -> "TrainConfig":
         """The same config with some of ``REGULARISERS`` re-weighted."""

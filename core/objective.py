@@ -186,6 +186,8 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
                                               cfg.smoothness_alpha)
         out["volume"] = L.volume_loss(jac)
         out["distortion"] = L.distortion_loss(jac)
+        if (cfg.weights.acceleration or 0.0) > 0 and len(flow.v) > 1:
+            out["acceleration"] = L.acceleration_loss(flow.v, 1.0 / cfg.flow_steps)
         if durations is not None:
             continuity = _continuity(net, batch.tgt_surface, durations)
             if continuity is not None:

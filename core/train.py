@@ -139,7 +139,7 @@ class Trainer:
 
     def __init__(self, prepared: PreparedSequence, cfg: TrainConfig) -> None:
         self.data = prepared
-        self.cfg = cfg
+        self.cfg = cfg = cfg.for_keyframes(any(not kf.is_mesh for kf in prepared.keyframes))
         torch.manual_seed(cfg.seed)
         self.net = FourDeformNet(len(prepared.keyframes), cfg)
         self.opt_phi = torch.optim.Adam(self.net.implicit.parameters(),

@@ -145,3 +145,16 @@ def test_continuity_is_the_squared_velocity_jump():
     assert float(L.continuity_loss(v, v)) == 0.0
     jump = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 3.0]])
     assert float(L.continuity_loss(v + jump, v)) == pytest.approx((1.0 + 9.0) / 2)
+
+
+def test_acceleration_vanishes_on_straight_steady_paths_and_is_the_curvature_of_a_circle():
+    # A translation at constant speed: the velocity of every carried point never changes.
+    steady = [torch.tensor([[0.3, -0.1, 0.2]]).expand(N, 3)] * 5
+    assert float(L.acceleration_loss(steady, 0.25)) == 0.0
+    # Uniform motion on a circle of radius r at angular speed w: |a| = r w², so the finite
+    # difference of the velocity over a small step gives (r w²)².
+    r, w, h = 0.5, 2.0, 1e-3
+    theta = torch.rand(N) * 2 * math.pi
+    vel = [torch.stack([-r * w * torch.sin(theta + w * h * j), r * w * torch.cos(theta + w * h * j),
+                        torch.zeros(N)], -1) for j in range(4)]
+    assert float(L.acceleration_loss(vel, h)) == pytest.approx((r * w * w) ** 2, rel=1e-3)

@@ -8,7 +8,7 @@ from core import losses as L
 from core.config import TrainConfig
 from core.keyframes import Keyframe, PairCorrespondence
 from core.model import FourDeformNet
-from core.objective import Flow, _carried_normals, draw_batch, step_losses
+from core.objective import Flow, Rows, _carried_normals, draw_batch, rollout, step_losses
 from core.sampling import pair_data, surface_pool
 
 
@@ -128,3 +128,43 @@ def test_continuity_compares_velocities_in_caller_time_at_the_shared_keyframe():
     assert "continuity" not in step_losses(net, batch, cfg, 0.0, True)
     _, net2, single = _setup()
     assert "continuity" not in step_losses(net2, single, cfg, 0.0, True, torch.tensor([1.0]))
+
+
+def test_acceleration_is_taken_on_the_velocities_the_flow_carried_its_points_with():
+    cfg, net, batch = _setup()
+    cfg = cfg.with_regularisers(acceleration=2.0)
+    flowing = Rows.cat([batch.match, batch.src_surface, batch.src_near])
+    for coupling in (0.0, 1.0):  # coupled, V is also taken at the end of the flow
+        terms = step_losses(net, batch, cfg, coupling, train_velocity=True)
+        with torch.no_grad():
+            flow = rollout(net, flowing.x, net.pair_code(flowing.pair), cfg,
+                           jet_at_end=coupling > 0)
+        assert len(flow.v) == cfg.flow_steps + (coupling > 0)
+        torch.testing.assert_close(terms["acceleration"].detach(),
+                                   L.acceleration_loss(flow.v, 1.0 / cfg.flow_steps),
+                                   rtol=1e-5, atol=1e-8)
+    # V is frozen in the fine-tune: no regulariser of it is taken.
+    assert "acceleration" not in step_losses(net, batch, cfg, 1.0, train_velocity=False)
+
+
+def test_acceleration_is_left_to_the_keyframes_unless_a_caller_sets_it():
+    from core.config import CLOUD_ACCELERATION
+    from core.keyframes import Sequence
+    from core.train import Trainer, prepare
+
+    assert TrainConfig().weights.acceleration is None
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    idx = np.arange(len(v))
+    corr = [PairCorrespondence(idx, idx)]
+    meshes = Sequence([Keyframe(v, f), Keyframe(v + [0.2, 0, 0], f)], None, corr)
+    mixed = Sequence([Keyframe(v, f), Keyframe(v + [0.2, 0, 0], None)], None, corr)
+    for seq, expected in ((meshes, 0.0), (mixed, CLOUD_ACCELERATION)):
+        cfg = TrainConfig(pool_size=500)
+        assert Trainer(prepare(seq, cfg), cfg).cfg.weights.acceleration == expected
+        chosen = cfg.with_regularisers(acceleration=0.5)
+        assert Trainer(prepare(seq, chosen), chosen).cfg.weights.acceleration == 0.5
+    # And the term is then taken from the first step.
+    cfg = TrainConfig(pool_size=500, steps=12, budget_s=None)
+    terms = Trainer(prepare(mixed, cfg), cfg).train_step().losses
+    assert "acceleration" in terms
