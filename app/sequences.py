@@ -42,7 +42,8 @@ class RegulariserWeights(BaseModel):
     stretching: float | None = _regulariser_weight("stretching", "tangential stretching")
     acceleration: float | None = _regulariser_weight(
         "acceleration", "‖DV/Ds‖² along the flow (ours, not the paper's): steadier paths",
-        f"{CLOUD_ACCELERATION:g} where a keyframe is a bare point cloud, else 0")
+        f"{CLOUD_ACCELERATION:g} where a pair with a bare point cloud has estimated matches, "
+        "else 0")
 
 
 class SequenceOptions(BaseModel):

@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--train-s", type=float, default=90.0, help="budget of the job under load")
     ap.add_argument("--pin-cores", action="store_true",
                     help="worker on core 1, API on the others (FOURDEFORM_WORKER_CPUS=1)")
-    ap.add_argument("--worker-nice", type=int, default=None,
+    ap.add_argument("--worker-nice", type=int, default=None, choices=range(20), metavar="0..19",
                     help="FOURDEFORM_WORKER_NICE for the service (0: training at the API's "
                          "priority; default: the setting's default)")
     args = ap.parse_args(argv)
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"embedded service on loopback, frames of a 6,146-vertex mesh, "
           f"{args.concurrency} concurrent clients, "
           f"{'worker on core 1 and API on the others, ' if args.pin_cores else ''}"
-          f"training at niceness {env.get('FOURDEFORM_WORKER_NICE', 'default')}, "
+          f"training at niceness {env.get('FOURDEFORM_WORKER_NICE', 'of the setting')}, "
           f"while sequence {busy[:8]} trained (status {after['status']}, "
           f"steps {step_before} → {after['progress'].get('step')} from before the "
           f"{load_s:.0f} s of load to 6 s after it)\n")

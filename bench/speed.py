@@ -80,6 +80,7 @@ def main(argv: list[str] | None = None) -> None:
     corr = [subsample_correspondence(same_order_correspondence(*kfs), 0.1, rng)]
     cfg = TrainConfig(budget_s=args.train_s, steps=10**6)
     trainer = Trainer(prepare(Sequence(kfs, None, corr), cfg), cfg)
+    cfg = trainer.cfg  # with the defaults the trainer decided from the keyframes
     net, data = trainer.net, trainer.data
     print(f"machine: {platform.processor() or platform.machine()}, "
           f"{torch.get_num_threads()} torch threads, torch {torch.__version__}; "

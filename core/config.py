@@ -19,8 +19,9 @@ NORMALISED_HALF_EXTENT = 0.8
 # constant of ours.
 REGULARISERS = ("smoothness", "volume", "distortion", "stretching", "acceleration")
 MAX_REGULARISER_WEIGHT = 1e4
-# Measured to help where the matches are estimated on bare clouds and to cost area steadiness
-# on meshes (docs/method.md, *A steadier path*): the default weight of acceleration there.
+# The default weight of acceleration where a pair with a bare cloud has estimated matches:
+# measured to help there and to cost area steadiness on meshes (docs/method.md, *A steadier
+# path*). A whole sequence gets it when one of its pairs is such a pair.
 CLOUD_ACCELERATION = 10.0
 
 
@@ -52,8 +53,8 @@ class LossWeights:
     # their joints where captured ones bend (docs/method.md, Schedule; README, Quality).
     distortion: float = 0.02         # J2 of D = ½(∇V + ∇Vᵀ)
     stretching: float = 0.005        # ‖P(h∇Vᵀ∇V + ∇V + ∇Vᵀ)P‖_F
-    # ‖DV/Ds‖² of the carried points along the flow. None: CLOUD_ACCELERATION where a keyframe
-    # is a bare point cloud, else 0 (docs/method.md, *A steadier path*).
+    # ‖DV/Ds‖² of the carried points along the flow. None: CLOUD_ACCELERATION where a pair with
+    # a bare point cloud has estimated matches, else 0 (docs/method.md, *A steadier path*).
     acceleration: float | None = None
     continuity: float = 10.0         # ‖V_k(x, 1) − V_{k+1}(x, 0)‖² at shared keyframes
     level_set: float = 20.0          # (∂sφ + V·∇φ + λφR)²
@@ -124,12 +125,13 @@ class TrainConfig:
     def with_overrides(self, **changes: Any) -> "TrainConfig":
         return replace(self, **changes)
 
-    def for_keyframes(self, any_cloud: bool) -> "TrainConfig":
-        """The same config with the acceleration weight decided, if it was left to the
-        keyframes: ``CLOUD_ACCELERATION`` when one of them is a bare point cloud, else 0."""
+    def with_default_acceleration(self, estimated_cloud_pair: bool) -> "TrainConfig":
+        """The same config with the acceleration weight decided, if the caller left it open:
+        ``CLOUD_ACCELERATION`` when a pair with a bare point cloud among its keyframes has
+        estimated matches (where it was measured to help), else 0."""
         if self.weights.acceleration is not None:
             return self
-        weight = CLOUD_ACCELERATION if any_cloud else 0.0
+        weight = CLOUD_ACCELERATION if estimated_cloud_pair else 0.0
         return replace(self, weights=replace(self.weights, acceleration=weight))
 
     def with_regularisers(self, **weights: float) -> "TrainConfig":

@@ -119,6 +119,13 @@ def _with_normals(seq: Sequence) -> Sequence:
     return Sequence(kfs, seq.times, seq.correspondences)
 
 
+def _estimated_cloud_pair(prepared: PreparedSequence) -> bool:
+    """Whether a pair with a bare point cloud among its keyframes has estimated matches."""
+    kfs = prepared.keyframes
+    return any(m.origin == "estimated" and not (kfs[m.pair].is_mesh and kfs[m.pair + 1].is_mesh)
+               for m in prepared.matches)
+
+
 def phase_at(p: float, cfg: TrainConfig) -> tuple[str, float]:
     """(phase name, coupling weight) at progress p."""
     if p < cfg.warmup_fraction:
@@ -139,7 +146,7 @@ class Trainer:
 
     def __init__(self, prepared: PreparedSequence, cfg: TrainConfig) -> None:
         self.data = prepared
-        self.cfg = cfg = cfg.for_keyframes(any(not kf.is_mesh for kf in prepared.keyframes))
+        self.cfg = cfg = cfg.with_default_acceleration(_estimated_cloud_pair(prepared))
         torch.manual_seed(cfg.seed)
         self.net = FourDeformNet(len(prepared.keyframes), cfg)
         self.opt_phi = torch.optim.Adam(self.net.implicit.parameters(),

@@ -64,6 +64,7 @@ class Service:
             "FOURDEFORM_REQUEUE_AFTER_S": "8",
             "FOURDEFORM_WORKER_THREADS": "1",
             "FOURDEFORM_CHECKPOINT_EVERY_S": "2",
+            "FOURDEFORM_WORKER_NICE": "10",
             "PYTHONUNBUFFERED": "1",
         })
         self.env.update({f"FOURDEFORM_{k.upper()}": str(v) for k, v in settings.items()})

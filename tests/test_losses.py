@@ -147,7 +147,7 @@ def test_continuity_is_the_squared_velocity_jump():
     assert float(L.continuity_loss(v + jump, v)) == pytest.approx((1.0 + 9.0) / 2)
 
 
-def test_acceleration_vanishes_on_straight_steady_paths_and_is_the_curvature_of_a_circle():
+def test_acceleration_vanishes_on_steady_straight_paths_and_is_centripetal_on_a_circle():
     # A translation at constant speed: the velocity of every carried point never changes.
     steady = [torch.tensor([[0.3, -0.1, 0.2]]).expand(N, 3)] * 5
     assert float(L.acceleration_loss(steady, 0.25)) == 0.0

@@ -147,7 +147,7 @@ def test_acceleration_is_taken_on_the_velocities_the_flow_carried_its_points_wit
     assert "acceleration" not in step_losses(net, batch, cfg, 1.0, train_velocity=False)
 
 
-def test_acceleration_is_left_to_the_keyframes_unless_a_caller_sets_it():
+def test_acceleration_is_on_by_default_only_where_a_cloud_pair_has_estimated_matches():
     from core.config import CLOUD_ACCELERATION
     from core.keyframes import Sequence
     from core.train import Trainer, prepare
@@ -156,15 +156,19 @@ def test_acceleration_is_left_to_the_keyframes_unless_a_caller_sets_it():
     m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
     v, f = np.asarray(m.vertices), np.asarray(m.faces)
     idx = np.arange(len(v))
-    corr = [PairCorrespondence(idx, idx)]
-    meshes = Sequence([Keyframe(v, f), Keyframe(v + [0.2, 0, 0], f)], None, corr)
-    mixed = Sequence([Keyframe(v, f), Keyframe(v + [0.2, 0, 0], None)], None, corr)
-    for seq, expected in ((meshes, 0.0), (mixed, CLOUD_ACCELERATION)):
+    given = [PairCorrespondence(idx, idx)]
+    meshes = [Keyframe(v, f), Keyframe(v + [0.2, 0, 0], f)]
+    mixed = [Keyframe(v, f), Keyframe(v + [0.2, 0, 0], None)]
+    cases = ((meshes, given, 0.0), (meshes, [None], 0.0), (mixed, given, 0.0),
+             (mixed, [None], CLOUD_ACCELERATION))
+    for kfs, corr, expected in cases:
+        seq = Sequence(kfs, None, corr)
         cfg = TrainConfig(pool_size=500)
-        assert Trainer(prepare(seq, cfg), cfg).cfg.weights.acceleration == expected
-        chosen = cfg.with_regularisers(acceleration=0.5)
-        assert Trainer(prepare(seq, chosen), chosen).cfg.weights.acceleration == 0.5
+        prepared = prepare(seq, cfg)
+        assert Trainer(prepared, cfg).cfg.weights.acceleration == expected
+        for chosen in (0.0, 0.5):  # a weight the caller sets is kept, 0 included
+            own = cfg.with_regularisers(acceleration=chosen)
+            assert Trainer(prepared, own).cfg.weights.acceleration == chosen
     # And the term is then taken from the first step.
     cfg = TrainConfig(pool_size=500, steps=12, budget_s=None)
-    terms = Trainer(prepare(mixed, cfg), cfg).train_step().losses
-    assert "acceleration" in terms
+    assert "acceleration" in Trainer(prepare(seq, cfg), cfg).train_step().losses

@@ -89,12 +89,13 @@ def _niceness(pid: int) -> set[int]:
 def test_pool_processes_train_at_a_lower_priority_than_the_worker_and_its_reaper(service):
     # An API on the same CPUs answers frames first; the parent, which talks to the broker,
     # and the reaper, which must notice a dead worker, keep the ordinary priority.
+    ours = os.getpriority(os.PRIO_PROCESS, 0)  # what the worker inherits from this run
     pid = service.worker.pid
     pool = _idle_pool_process(pid)
-    assert _niceness(pool) == {10}
+    assert _niceness(pool) == {max(ours, int(service.env["FOURDEFORM_WORKER_NICE"]))}
     reapers = [c for c in children(pid) if c != pool]
-    assert reapers and all(_niceness(r) == {0} for r in reapers)
-    assert _niceness(pid) == {0}
+    assert reapers and all(_niceness(r) == {ours} for r in reapers)
+    assert _niceness(pid) == {ours}
 
 
 def test_threads_started_after_lowering_the_priority_take_it():
@@ -107,7 +108,8 @@ def test_threads_started_after_lowering_the_priority_take_it():
     out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
                          text=True, check=True, env=dict(os.environ, OMP_NUM_THREADS="2"))
     threads, nice = out.stdout.split(maxsplit=1)
-    assert int(threads) >= 2 and nice.strip() == "[7]"  # never raised back: that needs privileges
+    expected = max(os.getpriority(os.PRIO_PROCESS, 0), 7)  # never raised back: needs privileges
+    assert int(threads) >= 2 and nice.strip() == f"[{expected}]"
 
 
 def test_a_worker_whose_pool_never_starts_its_job_is_stopped_and_the_job_survives(service):
