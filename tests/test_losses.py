@@ -155,6 +155,7 @@ def test_acceleration_vanishes_on_steady_straight_paths_and_is_centripetal_on_a_
     # difference of the velocity over a small step gives (r w²)².
     r, w, h = 0.5, 2.0, 1e-3
     theta = torch.rand(N) * 2 * math.pi
-    vel = [torch.stack([-r * w * torch.sin(theta + w * h * j), r * w * torch.cos(theta + w * h * j),
-                        torch.zeros(N)], -1) for j in range(4)]
+    angles = [theta + w * h * j for j in range(4)]
+    vel = [torch.stack([-r * w * torch.sin(a), r * w * torch.cos(a), torch.zeros(N)], -1)
+           for a in angles]
     assert float(L.acceleration_loss(vel, h)) == pytest.approx((r * w * w) ** 2, rel=1e-3)
