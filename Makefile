@@ -28,7 +28,8 @@ demo: install
 # reliability figures come from their full runs: pytest -m slow).
 test: install-dev
 	bash scripts/ensure-services.sh
-	bash scripts/ensure-chromium.sh
+	bash scripts/ensure-debian.sh chromium chromium
+	bash scripts/ensure-debian.sh blender blender python3-numpy
 	$(BIN)/python -m pytest
 	FOURDEFORM_CHAOS_KILLS=8 FOURDEFORM_FUZZ_EXAMPLES=25 \
 		$(BIN)/python -m pytest -m slow tests/test_chaos.py tests/test_fuzz.py

@@ -2,7 +2,8 @@
 
     python -m bench.screenshot --data ../shared/data/human-5k --out docs/dashboard.png
 
-Needs Debian's chromium (``scripts/ensure-chromium.sh``) and the Playwright Python package.
+Needs Debian's chromium (``scripts/ensure-debian.sh chromium chromium``) and the Playwright
+Python package.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """What the tests need from the machine, and why a missing piece fails CI instead of skipping.
 
-A test that needs PostgreSQL, Redis, Chromium or the benchmark data declares it with
+A test that needs PostgreSQL, Redis, Chromium, Blender or the benchmark data declares it with
 ``@pytest.mark.needs("postgres", ...)`` (or calls ``needs(...)``). On a user's machine a missing
 piece skips the test with the reason; under ``CI=true`` it fails the run, since there every one
 of them must be present and a skip would only hide a broken set-up.
@@ -26,8 +26,10 @@ REQUIREMENTS = {
     "postgres": ("PostgreSQL on 127.0.0.1:5432 (database test)", postgres_available),
     "redis": ("Redis on 127.0.0.1:6379", redis_available),
     "redis-server": ("the redis-server program", lambda: shutil.which("redis-server") is not None),
-    "chromium": ("Debian's chromium (scripts/ensure-chromium.sh installs it)",
+    "chromium": ("Debian's chromium (scripts/ensure-debian.sh chromium chromium installs it)",
                  lambda: chromium() is not None),
+    "blender": ("Blender with numpy (scripts/ensure-debian.sh blender blender python3-numpy)",
+                lambda: shutil.which("blender") is not None),
     "shared-data": (f"the benchmark data at {SHARED_DATA} (set FOURDEFORM_SHARED_DATA)",
                     lambda: (SHARED_DATA / "human-5k").exists()),
     "schemathesis": ("schemathesis (pip install -e '.[dev]')",
