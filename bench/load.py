@@ -6,7 +6,8 @@
 Starts ``fourdeform serve`` on a free loopback port with a fresh data directory, trains one
 small sequence to ``ready``, starts a second, longer job, and while that one trains sends
 bounded batches of requests (count and wall time both capped): cached frames (the same t
-again and again: ``points`` and a 64³ ``mesh``) and uncached ones (a new t each time:
+again and again, after one untimed request that fills the cache: ``points`` and a 64³
+``mesh``) and uncached ones (a new t each time:
 ``points``, ``advected`` and 64³ ``mesh``).
 Prints requests per second and p50/p99 latency, each as a ratio to the p50 of ``/healthz``
 measured in the same run, and how far the training job advanced meanwhile. Traffic goes to
@@ -173,8 +174,14 @@ def main(argv: list[str] | None = None) -> None:
                                                  f"&resolution=64&format=ply"
                                                  for i in range(1, max(n // 10, 5) + 1)],
         }
-        results = {name: _burst(url, paths, args.concurrency, args.max_s)
-                   for name, paths in batches.items()}
+        results = {}
+        for name, paths in batches.items():
+            if name.startswith("cached"):
+                # One untimed request first: a cached batch measures hits, not its first miss
+                # (with 4 clients, 4 concurrent misses would be the batch's p99 by themselves).
+                with httpx.Client(base_url=url, timeout=120) as c:
+                    c.get(paths[0]).raise_for_status()
+            results[name] = _burst(url, paths, args.concurrency, args.max_s)
         load_s = time.perf_counter() - t_before
         time.sleep(6)  # progress is written every heartbeat (5 s by default)
         with httpx.Client(base_url=url, timeout=60) as c:
