@@ -1,12 +1,13 @@
 """Where to set the spectral matcher's embedding-agreement gate, measured on procedural pairs.
 
-    python scripts/calibrate_agreement.py [--pairs 24] [--seed 7] [--points 6000]
+    python scripts/calibrate_agreement.py [--pairs 24] [--seed 7] [--points 6000] [--turned 0]
 
 Each pair is one random figure (``core.correspondence.figures``: no benchmark, no body model)
 in two random poses, turned about the up axis together (one capture) and put in turn as two
 whole clouds, a whole cloud and a plane-cut one, two depth views from one camera, or
 two whole clouds of *different* figures (non-isometric), with a box beside the target in
-some. ``spectral_match`` matches it as the service does; the figures' canonical positions say
+some; ``--turned D`` also turns the second pose by up to ±D degrees (a subject that turned
+between keyframes). ``spectral_match`` matches it as the service does; the figures' canonical positions say
 which kept matches are right (within 5% of the reference figure's diameter). Printed: every
 pair's agreement (``SpectralMatch.agreement``) and kept share with the share of kept matches
 that are right, then, per candidate threshold, how many pairs it lets through and how right
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,11 +35,14 @@ KINDS = ("whole", "cut", "depth", "other figure")
 DIAMETER = float(np.linalg.norm(np.ptp(figures.REST, axis=0)))
 
 
-def pair(rng: np.random.Generator, kind: str, n: int):
+def pair(rng: np.random.Generator, kind: str, n: int, turned: float = 0.0):
     fig = figures.random_figure(rng)
     other = figures.random_figure(rng) if kind == "other figure" else fig
     a = figures.sample_surface(fig, figures.random_pose(rng, rng.uniform(0.3, 1.0)), n, rng)
     b = figures.sample_surface(other, figures.random_pose(rng, rng.uniform(0.3, 1.0)), n, rng)
+    if turned:  # drawn only then, so that --turned 0 replays the calibration's pairs
+        r = figures.rotation(2, np.deg2rad(rng.uniform(-turned, turned)))
+        b = replace(b, points=b.points @ r.T, normals=b.normals @ r.T)
     if kind == "cut":
         b = figures.plane_cut(b, rng)
     elif kind == "depth":  # one camera, as in a capture: the same view of both poses
@@ -55,6 +60,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--pairs", type=int, default=24)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--points", type=int, default=6000)
+    ap.add_argument("--turned", type=float, default=0.0,
+                    help="turn the second pose by up to ± this many degrees")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     # The gate off, so every pair's map is seen.
@@ -64,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---|---|---|---|")
     for i in range(args.pairs):
         kind = KINDS[i % len(KINDS)]
-        a, b, turn = pair(rng, kind, args.points)
+        a, b, turn = pair(rng, kind, args.points, args.turned)
         m = spectral_match(Keyframe(a.points @ turn.T), Keyframe(b.points @ turn.T),
                            seed=i, options=options)
         c = m.correspondence

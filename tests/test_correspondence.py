@@ -5,10 +5,12 @@ import re
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
 from core.correspondence import (UnreliableMatches, estimate_correspondence, match_summary,
                                  resolve_correspondences, rigid_correspondence, spectral_match)
-from core.correspondence.functional_map import map_to_functional, nearest_orthogonal, nearest_rows
+from core.correspondence.functional_map import (area_distortion, map_to_functional,
+                                                 nearest_orthogonal, nearest_rows)
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.surface import build_surface
 from core.keyframes import InvalidInput, Keyframe, PairCorrespondence, Sequence
@@ -106,9 +108,19 @@ def test_an_orthogonalised_functional_map_of_the_truth_is_the_identity_on_a_copy
     assert abs(surf.evals[0]) < 1e-6 and np.all(np.diff(surf.evals) >= -1e-9)
 
 
-def test_nearest_rows_agrees_with_a_k_d_tree_in_high_dimension():
-    from scipy.spatial import cKDTree
+def test_area_distortion_is_zero_for_the_identity_and_large_for_a_scrambled_map():
+    m = _creature()
+    surf = build_surface(Keyframe(m.vertices, m.faces), 30, "shape")
+    identity = np.arange(len(m.vertices))
+    assert area_distortion(surf, surf, identity) < 1e-6
+    # A fold (the left half sent onto the right half, the shape's mirror) keeps no area.
+    folded = np.where(m.vertices[:, 0] > 0, identity,
+                      cKDTree(m.vertices).query(m.vertices * [-1, 1, 1])[1])
+    scrambled = np.random.default_rng(0).permutation(identity)
+    assert 0.2 < area_distortion(surf, surf, folded) < area_distortion(surf, surf, scrambled)
 
+
+def test_nearest_rows_agrees_with_a_k_d_tree_in_high_dimension():
     rng = np.random.default_rng(3)
     # Rows far from the origin compared with their spacing (a spectral embedding's constant
     # first column is such an offset, far milder); queries close to the points, so that

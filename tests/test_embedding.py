@@ -12,7 +12,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from core.correspondence import UnreliableMatches, estimate_correspondence, figures
-from core.correspondence.canonical import canonical_match
+from core.correspondence.canonical import canonical_match, pair_frames
 from core.correspondence.embedding import WEIGHTS, embed, load_network
 from core.correspondence.spectral import require_reliable, spectral_match
 from core.keyframes import Keyframe
@@ -122,6 +122,23 @@ def test_the_default_estimator_matches_two_bare_clouds_of_a_posed_figure():
     right = _right(a, b, corr)
     assert len(corr) > 0.15 * len(a.points), len(corr)
     assert right.mean() > 0.85, right.mean()
+
+
+def test_a_figure_that_turned_between_its_keyframes_is_matched_at_a_turn_for_each():
+    # A subject turns between keyframes (73–79° between the first and last keys of the
+    # benchmark's capture): with one turn for both, one keyframe is out of the ±25° the
+    # network was trained on, whatever the turn.
+    a, b, turn = _posed_pair(2024)
+    turned = turn @ figures.rotation(2, np.deg2rad(80))
+    src, tgt = a.points @ turn.T, b.points @ turned.T
+    frames = pair_frames(src, tgt)
+    assert frames[0].yaw == frames[0].target_yaw and len(frames) == 2
+    # The second frame turns the target back by the 80° (to the nearest of the 8 turns).
+    miss = np.angle(np.exp(1j * (frames[1].target_yaw - frames[1].yaw + np.deg2rad(80))))
+    assert abs(miss) <= np.deg2rad(22.5 + 1e-6), np.rad2deg(miss)
+    corr = estimate_correspondence(Keyframe(src), Keyframe(tgt))
+    assert len(corr) > 0.15 * len(a.points), len(corr)
+    assert _right(a, b, corr).mean() > 0.85, _right(a, b, corr).mean()
 
 
 def test_plane_cut_copies_are_matched_on_their_overlap_or_refused_never_wrong():

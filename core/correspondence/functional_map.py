@@ -59,6 +59,13 @@ def map_to_functional(src: Surface, tgt: Surface, p: np.ndarray, k: int,
     return np.linalg.lstsq(w * src.evecs[src_rows, :k], w * tgt.evecs[p, :k], rcond=None)[0]
 
 
+def area_distortion(src: Surface, tgt: Surface, p: np.ndarray, k: int = 30) -> float:
+    """‖CᵀC − I‖_F / √k for the k × k functional map of point map ``p``: 0 for a map that
+    keeps area (an orthogonal C, Ovsjanikov et al. 2012), about 1 for an unrelated one."""
+    c = map_to_functional(src, tgt, p, k)
+    return float(np.linalg.norm(c.T @ c - np.eye(k)) / np.sqrt(k))
+
+
 def nearest_orthogonal(c: np.ndarray) -> np.ndarray:
     """Polar factor U Vᵀ of C.
 

@@ -31,9 +31,10 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..keyframes import InvalidInput, Keyframe, PairCorrespondence
-from .canonical import pair_frame
+from .canonical import pair_frames
 from .descriptors import wave_kernel_signature
-from .functional_map import map_to_functional, nearest_orthogonal, nearest_rows, zoomout
+from .functional_map import (area_distortion, map_to_functional, nearest_orthogonal,
+                             nearest_rows, zoomout)
 from .orientation import coarse_orientation, local_orientation
 from .rigid import rigid_alignment
 from .surface import Surface, build_surface
@@ -60,6 +61,9 @@ class SpectralOptions:
     agreement_radius: float = 0.05
 
 
+AREA_K = 30  # eigenfunctions of the area test
+
+
 @dataclass
 class SpectralMatch:
     correspondence: PairCorrespondence  # the kept matches, with confidences
@@ -68,6 +72,8 @@ class SpectralMatch:
     handedness: float             # share of coarse neighbourhoods whose orientation is kept
     # Share of points mapped where the embedding alone maps them; None without an embedding.
     agreement: float | None = None
+    # How far the map's own k = 30 functional map is from orthogonal (0: it keeps area).
+    area_distortion: float = 0.0
 
 
 def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
@@ -88,19 +94,33 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     tgt_pts = np.asarray(target.vertices, np.float64)
     neighbours = cKDTree(src_pts).query(src_pts, 9)[1][:, 1:]
     diameter = float(np.linalg.norm(tgt_pts.max(0) - tgt_pts.min(0)))
-    embedded = None
+    # What does not depend on the embedding (inputs, bases, WKS, rigid alignment) is built
+    # once per working size and shared by the candidate frames.
+    prepared = {size: _prepare(source, target, seed, options, size) for size in sizes}
+    embeddings: list = [None]
     if options.embedding_weight > 0 and not (source.is_mesh and target.is_mesh):
-        # Embedded once on all input points; each working size takes its rows.
-        frame = pair_frame(src_pts, tgt_pts, seed)
-        embedded = (frame.embed(src_pts, seed), frame.embed(tgt_pts, seed + 100))
-    best = None
-    for size in sizes:
-        match = _match_at(source, target, seed, options, size, embedded)
-        tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
-        # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
-        if best is None or tear < options.tear_margin * best[1]:
-            best = (match, tear)
-    return best[0]
+        # Embedded once per candidate frame on all input points; each working size takes its
+        # rows. Of the frames' maps, the one nearer to keeping area wins (its functional map
+        # nearer to orthogonal, Ovsjanikov et al. 2012): two poses of one body are nearly
+        # isometric, and a frame that turns one keyframe wrongly maps its front to the
+        # other's back, which is not. Agreement with the embedding cannot choose: a wrong
+        # frame's map follows its wrong embedding (measured: 0.76 against 0.67 on the 13k
+        # clouds of b, seed 1, the wrong map 0.2% right).
+        embeddings = [(f.embed(src_pts, seed), f.embed(tgt_pts, seed + 100, target=True))
+                      for f in pair_frames(src_pts, tgt_pts, seed)]
+    chosen = []
+    for embedded in embeddings:
+        best, distortion = None, []
+        for size in sizes:
+            match = _match_at(prepared[size], options, seed, embedded)
+            distortion.append(match.area_distortion)
+            tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
+            # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
+            if best is None or tear < options.tear_margin * best[1]:
+                best = (match, tear)
+        # Frames are compared size for size (a basis of fewer points fits a map less well).
+        chosen.append((float(np.mean(distortion)), best[0]))
+    return min(chosen, key=lambda c: c[0])[1]
 
 
 class UnreliableMatches(InvalidInput):
@@ -135,25 +155,46 @@ def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOp
         raise UnreliableMatches(kept, total, match.agreement)
 
 
-def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
-              size: int, embedded: tuple[np.ndarray, np.ndarray] | None = None
-              ) -> SpectralMatch:
-    """The map at one working size; ``embedded``: both keyframes' canonical positions, per
-    input point (pairs that are not two meshes)."""
+@dataclass
+class _Prepared:
+    """A pair at one working size, before any embedding: rows, bases, WKS, rigid alignment."""
+
+    s_rows: np.ndarray
+    t_rows: np.ndarray
+    src: Surface
+    tgt: Surface
+    wks_src: np.ndarray
+    wks_tgt: np.ndarray
+    moved: np.ndarray        # the source's points rigidly aligned to the target
+    rng_state: dict          # the random stream where the map takes it up
+
+
+def _prepare(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
+             size: int) -> _Prepared:
     rng = np.random.default_rng(seed)
     src_kf, s_rows = _matching_input(source, size, rng)
     tgt_kf, t_rows = _matching_input(target, size, rng)
     src = build_surface(src_kf, options.n_eigen, "source")
     tgt = build_surface(tgt_kf, options.n_eigen, "target")
-    wks_src = wave_kernel_signature(src.evals, src.evecs)
-    wks_tgt = wave_kernel_signature(tgt.evals, tgt.evecs)
+    r, t = rigid_alignment(src.points, tgt.points, seed=seed)
+    return _Prepared(s_rows, t_rows, src, tgt, wave_kernel_signature(src.evals, src.evecs),
+                     wave_kernel_signature(tgt.evals, tgt.evecs), src.points @ r.T + t,
+                     rng.bit_generator.state)
+
+
+def _match_at(prep: _Prepared, options: SpectralOptions, seed: int,
+              embedded: tuple[np.ndarray, np.ndarray] | None = None) -> SpectralMatch:
+    """The map at one working size; ``embedded``: both keyframes' canonical positions, per
+    input point (pairs that are not two meshes)."""
+    rng = np.random.default_rng(seed)
+    rng.bit_generator.state = prep.rng_state
+    s_rows, t_rows, src, tgt = prep.s_rows, prep.t_rows, prep.src, prep.tgt
+    wks_src, wks_tgt, moved = prep.wks_src, prep.wks_tgt, prep.moved
     d_src, d_tgt, e_src, e_tgt = wks_src, wks_tgt, None, None
     if embedded is not None:
         e_src, e_tgt = embedded[0][s_rows], embedded[1][t_rows]
         d_src = _with_embedding(wks_src, e_src, options.embedding_weight)
         d_tgt = _with_embedding(wks_tgt, e_tgt, options.embedding_weight)
-    r, t = rigid_alignment(src.points, tgt.points, seed=seed)
-    moved = src.points @ r.T + t
     first_maps = [_descriptor_map(src, tgt, d_src, d_tgt, moved, w)
                   for w in (0.0, options.extrinsic_weight)]
 
@@ -187,8 +228,10 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
         alone = cKDTree(e_tgt).query(e_src)[1]
         apart = np.linalg.norm(tgt.points[p] - tgt.points[alone], axis=1) / tgt.diameter
         agreement = float(np.mean(apart < options.agreement_radius))
+    distortion = area_distortion(src, tgt, p, AREA_K)
     if keep.sum() < 4:
-        return SpectralMatch(PairCorrespondence.none(), t_rows[p], s_rows, handedness, agreement)
+        return SpectralMatch(PairCorrespondence.none(), t_rows[p], s_rows, handedness, agreement,
+                             distortion)
     conf = np.exp(-((cycle / options.cycle_tolerance) ** 2)) * \
         np.exp(-((desc / (np.median(desc) + 1e-12)) ** 2) / 8.0)
     # Decimation can put two matched points on one input vertex: keep the surer match.
@@ -196,7 +239,7 @@ def _match_at(source: Keyframe, target: Keyframe, seed: int, options: SpectralOp
     src_idx, tgt_idx, conf = s_rows[keep][order], t_rows[p[keep]][order], conf[keep][order]
     _, first = np.unique(src_idx, return_index=True)
     corr = PairCorrespondence(src_idx[first], tgt_idx[first], conf[first])
-    return SpectralMatch(corr, t_rows[p], s_rows, handedness, agreement)
+    return SpectralMatch(corr, t_rows[p], s_rows, handedness, agreement, distortion)
 
 
 def _with_embedding(wks: np.ndarray, canonical: np.ndarray, weight: float) -> np.ndarray:
