@@ -7,13 +7,14 @@ in two random poses, turned about the up axis together (one capture) and put in 
 whole clouds, a whole cloud and a plane-cut one, two depth views from one camera, or
 two whole clouds of *different* figures (non-isometric), with a box beside the target in
 some; ``--turned D`` also turns the second pose by up to ±D degrees (a subject that turned
-between keyframes). ``spectral_match`` matches it as the service does; the figures' canonical positions say
-which kept matches are right (within 5% of the reference figure's diameter). Printed: every
-pair's agreement (``SpectralMatch.agreement``) and kept share with the share of kept matches
-that are right, then, per candidate threshold, how many pairs it lets through and how right
-their matches are. Seeds differ from the embedding's training seeds (0 and 1). The shipped
-``SpectralOptions.min_agreement`` (0.55) is the lowest threshold whose worst let-through pair
-was at least 75% right with ``--pairs 32 --seed 11`` (docs/method.md has the table).
+between keyframes). ``spectral_match`` matches it as the service does; the figures'
+canonical positions say which kept matches are right (within 5% of the reference figure's
+diameter). Printed: every pair's agreement (``SpectralMatch.agreement``) and kept share with
+the share of kept matches that are right, then, per candidate threshold, how many pairs it
+lets through and how right their matches are. Seeds differ from the embedding's training
+seeds (0 and 1). The shipped ``SpectralOptions.min_agreement`` (0.55) is the lowest threshold
+whose worst let-through pair was at least 75% right with ``--pairs 32 --seed 11`` and one
+turn for both keyframes (docs/method.md has the table, and the run since a turn for each).
 """
 
 from __future__ import annotations

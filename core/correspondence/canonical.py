@@ -6,8 +6,8 @@ turns about the up axis, and the turns whose map is most self-consistent win
 (``pair_frames``): one turn for both keyframes (one capture, a subject that faces one way),
 and separately the best pairing of a turn for each (a subject that turned between them). The
 embedding's own score cannot tell these two apart reliably, so the spectral matcher maps the
-pair in both (at its smallest working size) and keeps the frame whose map agrees more with
-its embedding. Each keyframe is embedded (the mean of a few random chunkings).
+pair in both and keeps the frame whose maps keep area better (``spectral_match``). Each
+keyframe is embedded (the mean of a few random chunkings).
 
 The spectral matcher uses these embeddings as descriptors beside its wave kernel signatures
 (``spectral``: how the service matches bare clouds). ``canonical_match`` matches on them

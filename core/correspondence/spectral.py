@@ -78,7 +78,9 @@ class SpectralMatch:
 
 def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                    options: SpectralOptions = SpectralOptions()) -> SpectralMatch:
-    """Match at each working size in ``options.sizes`` and keep the map that tears least.
+    """Match at each working size in ``options.sizes`` and keep the map that tears least (for
+    a pair with a cloud, in each candidate frame of the embedding, ``canonical.pair_frames``,
+    keeping the frame whose maps keep area better).
 
     A map that swaps two limbs can be consistent in every local test (a leg onto a leg keeps
     handedness and passes the cycle test) but it tears the surface where the limbs join: close
