@@ -61,9 +61,6 @@ class SpectralOptions:
     agreement_radius: float = 0.05
 
 
-AREA_K = 30  # eigenfunctions of the area test
-
-
 @dataclass
 class SpectralMatch:
     correspondence: PairCorrespondence  # the kept matches, with confidences
@@ -72,7 +69,7 @@ class SpectralMatch:
     handedness: float             # share of coarse neighbourhoods whose orientation is kept
     # Share of points mapped where the embedding alone maps them; None without an embedding.
     agreement: float | None = None
-    # How far the map's own k = 30 functional map is from orthogonal (0: it keeps area).
+    # How far the map's own small functional map is from orthogonal (0: it keeps area).
     area_distortion: float = 0.0
 
 
@@ -114,7 +111,7 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     for embedded in embeddings:
         best, distortion = None, []
         for size in sizes:
-            match = _match_at(prepared[size], options, seed, embedded)
+            match = _match_at(prepared[size], options, embedded)
             distortion.append(match.area_distortion)
             tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
             # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
@@ -168,7 +165,7 @@ class _Prepared:
     wks_src: np.ndarray
     wks_tgt: np.ndarray
     moved: np.ndarray        # the source's points rigidly aligned to the target
-    rng_state: dict          # the random stream where the map takes it up
+    screen: np.ndarray       # source rows on which the candidate maps are compared
 
 
 def _prepare(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
@@ -179,18 +176,17 @@ def _prepare(source: Keyframe, target: Keyframe, seed: int, options: SpectralOpt
     src = build_surface(src_kf, options.n_eigen, "source")
     tgt = build_surface(tgt_kf, options.n_eigen, "target")
     r, t = rigid_alignment(src.points, tgt.points, seed=seed)
+    screen = np.sort(rng.choice(len(src.points), min(options.screen_points, len(src.points)),
+                                replace=False))
     return _Prepared(s_rows, t_rows, src, tgt, wave_kernel_signature(src.evals, src.evecs),
-                     wave_kernel_signature(tgt.evals, tgt.evecs), src.points @ r.T + t,
-                     rng.bit_generator.state)
+                     wave_kernel_signature(tgt.evals, tgt.evecs), src.points @ r.T + t, screen)
 
 
-def _match_at(prep: _Prepared, options: SpectralOptions, seed: int,
+def _match_at(prep: _Prepared, options: SpectralOptions,
               embedded: tuple[np.ndarray, np.ndarray] | None = None) -> SpectralMatch:
     """The map at one working size; ``embedded``: both keyframes' canonical positions, per
     input point (pairs that are not two meshes)."""
-    rng = np.random.default_rng(seed)
-    rng.bit_generator.state = prep.rng_state
-    s_rows, t_rows, src, tgt = prep.s_rows, prep.t_rows, prep.src, prep.tgt
+    s_rows, t_rows, src, tgt, screen = prep.s_rows, prep.t_rows, prep.src, prep.tgt, prep.screen
     wks_src, wks_tgt, moved = prep.wks_src, prep.wks_tgt, prep.moved
     d_src, d_tgt, e_src, e_tgt = wks_src, wks_tgt, None, None
     if embedded is not None:
@@ -200,8 +196,6 @@ def _match_at(prep: _Prepared, options: SpectralOptions, seed: int,
     first_maps = [_descriptor_map(src, tgt, d_src, d_tgt, moved, w)
                   for w in (0.0, options.extrinsic_weight)]
 
-    screen = np.sort(rng.choice(len(src.points), min(options.screen_points, len(src.points)),
-                                replace=False))
     # The symmetry test needs symmetric descriptors: the WKS alone, not the embedding.
     flip = _odd_signs(src, wks_src, max(options.k_starts), options.odd_threshold)
     best = None
@@ -230,7 +224,7 @@ def _match_at(prep: _Prepared, options: SpectralOptions, seed: int,
         alone = cKDTree(e_tgt).query(e_src)[1]
         apart = np.linalg.norm(tgt.points[p] - tgt.points[alone], axis=1) / tgt.diameter
         agreement = float(np.mean(apart < options.agreement_radius))
-    distortion = area_distortion(src, tgt, p, AREA_K)
+    distortion = area_distortion(src, tgt, p)
     if keep.sum() < 4:
         return SpectralMatch(PairCorrespondence.none(), t_rows[p], s_rows, handedness, agreement,
                              distortion)
