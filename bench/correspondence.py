@@ -12,7 +12,8 @@ target's diameter, both for the dense map (every source point) and for the match
 estimator kept (and their mean geodesic error in cm), plus the number kept (or "refused" when
 too few pass its checks to be trusted), the map's agreement with the learned embedding's own
 map (pairs that are not two meshes; below ``SpectralOptions.min_agreement`` the pair is
-refused) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
+refused), the map's area distortion (``functional_map.area_distortion``: 0 for a map that
+keeps area) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
 ground-truth target mesh; a point-cloud or scan point stands for the mesh vertex its
 ground-truth triangle weights most.
 """
@@ -167,9 +168,11 @@ def run_case(case: Case, n_points: int, seed: int, matcher: str = "spectral") ->
     else:
         (k_err, k_ok, k_cm), kept = score(corr.source, corr.target), str(len(corr))
     agreement = getattr(dense, "agreement", None)
+    distortion = getattr(dense, "area_distortion", None)
     return {"dense_err": d_err, "dense_ok": d_ok, "kept_err": k_err, "kept_ok": k_ok,
             "kept_cm": k_cm, "kept": kept, "n": len(case.source.vertices), "seconds": seconds,
-            "agreement": "—" if agreement is None else f"{agreement:.2f}"}
+            "agreement": "—" if agreement is None else f"{agreement:.2f}",
+            "distortion": "—" if distortion is None else f"{distortion:.3f}"}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -186,8 +189,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     print(f"data: {args.data}, matcher: {args.matcher}\n")
     print("| pair | input | points | dense geo err/√A | dense ≤5% | kept | kept geo err/√A "
-          "| kept ≤5% | kept mean err (cm) | agreement | seconds |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| kept ≤5% | kept mean err (cm) | agreement | area distortion | seconds |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for kind in args.inputs.split(","):
         for pair in args.cases.split(","):
             case = load_case(args.data, pair, kind, args.seed)
@@ -197,7 +200,8 @@ def main(argv: list[str] | None = None) -> None:
             print(f"| {pair} | {kind} | {r['n']} | {r['dense_err']:.4f} "
                   f"| {100 * r['dense_ok']:.1f}% "
                   f"| {r['kept']} | {r['kept_err']:.4f} | {100 * r['kept_ok']:.1f}% "
-                  f"| {r['kept_cm']:.2f} | {r['agreement']} | {r['seconds']:.1f} |", flush=True)
+                  f"| {r['kept_cm']:.2f} | {r['agreement']} | {r['distortion']} "
+                  f"| {r['seconds']:.1f} |", flush=True)
 
 
 if __name__ == "__main__":
