@@ -78,6 +78,9 @@ class TrainConfig:
     flow_steps: int = 4              # integration steps across one pair during training
     flow_integrator: str = "midpoint"
     symmetric_matching: bool = True  # also match targets carried back to s = 0
+    # Progress points at which pairs with estimated matches get coverage matches for what
+    # those leave uncovered, through the flow trained so far (``core.coverage``); (): never.
+    coverage_checks: tuple[float, ...] = (0.15, 0.3, 0.45, 0.6, 0.75)
     steps: int = 3000                # upper bound on optimiser steps
     budget_s: float | None = 120.0   # wall-time budget; progress is time-based when set
     warmup_fraction: float = 0.15    # velocity warm-up (φ fits keyframes alone meanwhile)
@@ -120,6 +123,8 @@ class TrainConfig:
                 raise ValueError(f"unknown {kind.__name__} option(s): {', '.join(unknown)}")
             for key in unknown:
                 del part[key]
+        if "coverage_checks" in data:  # a list once it went through JSON
+            data["coverage_checks"] = tuple(float(p) for p in data["coverage_checks"])
         return cls(network=NetworkConfig(**net), weights=LossWeights(**wts), **data)
 
     def with_overrides(self, **changes: Any) -> "TrainConfig":

@@ -21,6 +21,11 @@ from .model import FourDeformNet
 from .sampling import PairData, box_samples, draw, draw_weighted, near_samples
 
 
+# The weight of a coverage match (``coverage.coverage_matches``) beside an estimated one's
+# confidence (at most 1): a guess from the flow so far, not the matcher's evidence.
+COVER_WEIGHT = 0.5
+
+
 @dataclass
 class Rows:
     """A block of sample rows: positions and the pair each row belongs to."""
@@ -77,6 +82,11 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
         parts["match"].append(tag(p.match_source[i], p))
         parts["match_target"].append(p.match_target[i])
         parts["match_weight"].append(p.match_weight[i])
+        if p.cover_source is not None and len(p.cover_source):
+            i = draw(len(p.cover_source), max(1, n_match // 2), gen)
+            parts["match"].append(tag(p.cover_source[i], p))
+            parts["match_target"].append(p.cover_target[i])
+            parts["match_weight"].append(torch.full((len(i),), COVER_WEIGHT))
         for pool, side in ((p.source, "src"), (p.target, "tgt")):
             j = draw(len(pool), n_surf, gen)
             parts[f"{side}_surface"].append(tag(pool.points[j], p))
@@ -135,11 +145,16 @@ def rollout(net: FourDeformNet, x0: Tensor, code: Tensor, cfg: TrainConfig,
 
 def flow_back(net: FourDeformNet, y1: Tensor, code: Tensor, cfg: TrainConfig) -> Tensor:
     """Integrate the same field backward, s = 1 → 0 (values only, for the matching term)."""
+    return carry(net, y1, code, cfg, backward=True)
+
+
+def carry(net: FourDeformNet, y: Tensor, code: Tensor, cfg: TrainConfig,
+          backward: bool = False) -> Tensor:
+    """Integrate V across the pair, s = 0 → 1 (or 1 → 0), as training does; values only."""
     n = cfg.flow_steps
-    h = -1.0 / n
-    y = y1
+    h = (-1.0 if backward else 1.0) / n
     for j in range(n):
-        s = 1.0 + j * h
+        s = (1.0 if backward else 0.0) + j * h
         v = net.v(y, torch.tensor(s), code)
         if cfg.flow_integrator == "euler":
             y = y + h * v

@@ -45,6 +45,11 @@ class PairData:
     match_target: Tensor      # (M, 3) their partners on keyframe k+1
     match_weight: Tensor      # (M,)
     match_draw: Tensor | None = None  # (M,) drawing probabilities; None: uniform
+    # Estimated matches get coverage matches during training where they leave the target
+    # uncovered (``coverage.coverage_matches``); None until the first check.
+    estimated: bool = False
+    cover_source: Tensor | None = None    # (C, 3)
+    cover_target: Tensor | None = None    # (C, 3)
 
 
 def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) -> SurfacePool:
@@ -92,14 +97,15 @@ def local_sigma(points: np.ndarray, knn: int) -> np.ndarray:
 
 def pair_data(index: int, source_kf: Keyframe, target_kf: Keyframe, source: SurfacePool,
               target: SurfacePool, corr: PairCorrespondence,
-              spread_matches: bool = False) -> PairData:
-    """``spread_matches`` draws the matches evenly over the surface (``_spread_evenly``); for
-    estimated ones, whose density is the estimator's, not the client's choice."""
+              estimated: bool = False) -> PairData:
+    """``estimated`` matches are drawn evenly over the surface (``_spread_evenly``: their
+    density is the estimator's, not the client's choice) and get coverage matches."""
     to = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
     conf = np.ones(len(corr)) if corr.confidence is None else corr.confidence
     src = source_kf.vertices[corr.source]
     return PairData(index, source, target, to(src), to(target_kf.vertices[corr.target]),
-                    to(conf), to(_spread_evenly(src)) if spread_matches and len(src) else None)
+                    to(conf), to(_spread_evenly(src)) if estimated and len(src) else None,
+                    estimated=estimated)
 
 
 def _spread_evenly(points: np.ndarray, cell_share: float = 0.03) -> np.ndarray:

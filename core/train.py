@@ -27,13 +27,17 @@ from .config import TrainConfig
 from .correspondence import PairMatches, match_summary, resolve_correspondences
 from .keyframes import Keyframe, Normalisation, Sequence
 from .landing import PairLanding
+from .coverage import coverage_matches
 from .model import FourDeformNet, ShapeModel, Timeline
 from .normals import oriented_normals
-from .objective import draw_batch, step_losses, total_loss
+from .objective import carry, draw_batch, step_losses, total_loss
 from .runtime import configure_torch
 from .sampling import PairData, pair_data, surface_pool
 
 CHECKPOINT_VERSION = 1
+# Pool points per side that a coverage check carries and compares (a subset: its cost is a
+# few V evaluations and two k-d trees, whatever the pool's size).
+COVER_POINTS = 4000
 
 
 @dataclass
@@ -102,7 +106,7 @@ def prepare(sequence: Sequence, cfg: TrainConfig,
     # Measured on bare clouds (docs/method.md, *Matches drawn evenly*); on given matches,
     # spread as the client chose, it lost on one seed of two.
     pairs = [pair_data(i, normed[i], normed[i + 1], pools[i], pools[i + 1], c,
-                       spread_matches=given.correspondences[i] is None)
+                       estimated=given.correspondences[i] is None)
              for i, c in enumerate(seq.correspondences)]
     pts = np.concatenate([kf.vertices for kf in normed])
     lo = torch.tensor(pts.min(0) - cfg.box_margin, dtype=torch.float32)
@@ -157,6 +161,7 @@ class Trainer:
         self.pair_rng = np.random.default_rng(cfg.seed)
         self.step = 0
         self.elapsed = 0.0
+        self.coverage_done = 0   # how many of cfg.coverage_checks have been done
         tl = prepared.timeline
         self.durations = torch.tensor([tl.duration(p) for p in range(tl.n_pairs)],
                                       dtype=torch.float32)
@@ -183,6 +188,12 @@ class Trainer:
             for group in opt.param_groups:
                 group["lr"] = base * factor
         train_velocity = phase != "finetune"
+        checks = self.cfg.coverage_checks
+        if train_velocity and self.coverage_done < len(checks) and \
+                p >= checks[self.coverage_done]:
+            self.update_coverage()
+            while self.coverage_done < len(checks) and p >= checks[self.coverage_done]:
+                self.coverage_done += 1
         batch = draw_batch(self._pairs_for_step(), self.cfg, self.data.box_lo,
                            self.data.box_hi, self.gen)
         terms = step_losses(self.net, batch, self.cfg, coupling, train_velocity,
@@ -199,6 +210,28 @@ class Trainer:
         values = {k: float(v.detach()) for k, v in terms.items()}
         values["total"] = float(loss.detach())
         return Progress(phase, self.step, p, self.elapsed, None, values)
+
+    @torch.no_grad()
+    def update_coverage(self) -> None:
+        """Coverage matches for each pair with estimated matches, through V as trained so
+        far (``coverage.coverage_matches``). A pair trained without matches gets none: its
+        flow has nothing to carry the source near the target yet (not measured)."""
+        for pair in self.data.pairs:
+            if not pair.estimated or len(pair.match_source) < 3:
+                continue
+            src = pair.source.points[self.cover_rows(pair.index, len(pair.source), 0)]
+            tgt = pair.target.points[self.cover_rows(pair.index, len(pair.target), 1)]
+            code = self.net.pair_code(torch.full((len(src),), pair.index, dtype=torch.long))
+            moved = carry(self.net, src, code, self.cfg).numpy()
+            tgt_np = tgt.numpy()
+            diameter = float(np.linalg.norm(np.ptp(tgt_np, axis=0)))
+            s_idx, t_idx = coverage_matches(moved, tgt_np, pair.match_target.numpy(), diameter)
+            pair.cover_source, pair.cover_target = src[s_idx], tgt[t_idx]
+
+    def cover_rows(self, pair: int, n: int, side: int) -> np.ndarray:
+        """The pool rows a pair's coverage check uses, the same at every re-check."""
+        rng = np.random.default_rng([self.cfg.seed, pair, side])
+        return np.sort(rng.choice(n, min(n, COVER_POINTS), replace=False))
 
     def run(self, on_progress: ProgressCallback | None = None,
             on_checkpoint: CheckpointCallback | None = None,
@@ -246,6 +279,8 @@ class Trainer:
             "pair_rng": self.pair_rng.bit_generator.state,
             "step": self.step,
             "elapsed": self.elapsed,
+            "coverage_done": self.coverage_done,
+            "cover": [(p.cover_source, p.cover_target) for p in self.data.pairs],
         }, buf)
         return buf.getvalue()
 
@@ -260,6 +295,10 @@ class Trainer:
         self.pair_rng.bit_generator.state = state["pair_rng"]
         self.step = int(state["step"])
         self.elapsed = float(state["elapsed"])
+        # Absent from checkpoints written before coverage matches: none made yet.
+        self.coverage_done = int(state.get("coverage_done", 0))
+        for pair, (src, tgt) in zip(self.data.pairs, state.get("cover", [])):
+            pair.cover_source, pair.cover_target = src, tgt
 
 
 def train(sequence: Sequence, cfg: TrainConfig | None = None,

@@ -58,13 +58,13 @@ def test_matches_are_drawn_evenly_over_the_surface_not_by_where_they_cluster():
     kf = Keyframe(v, np.asarray(sphere.faces))
     pool = surface_pool(kf, 500, 8, rng)
     assert pair_data(0, kf, kf, pool, pool, PairCorrespondence(src, src)).match_draw is None
-    pair = pair_data(0, kf, kf, pool, pool, PairCorrespondence(src, src), spread_matches=True)
+    pair = pair_data(0, kf, kf, pool, pool, PairCorrespondence(src, src), estimated=True)
     assert pair.match_draw is not None and float(pair.match_draw.sum()) == pytest.approx(1.0)
     drawn = draw_weighted(pair.match_draw, len(src), 20_000, torch.Generator().manual_seed(0))
     on_patch = float((drawn < 900).float().mean())
     assert on_patch < 0.15, on_patch  # uniform: 0.90
     # Every match can still be drawn, and a pair without matches draws none.
     assert float(pair.match_draw.min()) > 0
-    empty = pair_data(0, kf, kf, pool, pool, PairCorrespondence.none(), spread_matches=True)
+    empty = pair_data(0, kf, kf, pool, pool, PairCorrespondence.none(), estimated=True)
     assert empty.match_draw is None
     assert len(draw_weighted(empty.match_draw, 0, 16, torch.Generator())) == 0
