@@ -78,8 +78,8 @@ class TrainConfig:
     flow_steps: int = 4              # integration steps across one pair during training
     flow_integrator: str = "midpoint"
     symmetric_matching: bool = True  # also match targets carried back to s = 0
-    # Progress points at which pairs with estimated matches get coverage matches for what
-    # those leave uncovered, through the flow trained so far (``core.coverage``); (): never.
+    # Progress points at which pairs with estimated matches and a bare cloud get coverage
+    # matches for what those leave uncovered, through the flow so far (``core.coverage``).
     coverage_checks: tuple[float, ...] = (0.15, 0.3, 0.45, 0.6, 0.75)
     steps: int = 3000                # upper bound on optimiser steps
     budget_s: float | None = 120.0   # wall-time budget; progress is time-based when set

@@ -45,8 +45,8 @@ class PairData:
     match_target: Tensor      # (M, 3) their partners on keyframe k+1
     match_weight: Tensor      # (M,)
     match_draw: Tensor | None = None  # (M,) drawing probabilities; None: uniform
-    # Estimated matches get coverage matches during training where they leave the target
-    # uncovered (``coverage.coverage_matches``); None until the first check.
+    # Estimated matches with a bare cloud get coverage matches during training where they
+    # leave the target uncovered (``coverage.coverage_matches``); None until the first check.
     estimated: bool = False
     cover_source: Tensor | None = None    # (C, 3)
     cover_target: Tensor | None = None    # (C, 3)
@@ -99,7 +99,8 @@ def pair_data(index: int, source_kf: Keyframe, target_kf: Keyframe, source: Surf
               target: SurfacePool, corr: PairCorrespondence,
               estimated: bool = False) -> PairData:
     """``estimated`` matches are drawn evenly over the surface (``_spread_evenly``: their
-    density is the estimator's, not the client's choice) and get coverage matches."""
+    density is the estimator's, not the client's choice) and, with a bare cloud, coverage
+    matches."""
     to = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
     conf = np.ones(len(corr)) if corr.confidence is None else corr.confidence
     src = source_kf.vertices[corr.source]

@@ -25,9 +25,9 @@ from . import landing
 from .advect import advect_normalised
 from .config import TrainConfig
 from .correspondence import PairMatches, match_summary, resolve_correspondences
+from .coverage import coverage_matches
 from .keyframes import Keyframe, Normalisation, Sequence
 from .landing import PairLanding
-from .coverage import coverage_matches
 from .model import FourDeformNet, ShapeModel, Timeline
 from .normals import oriented_normals
 from .objective import carry, draw_batch, step_losses, total_loss
@@ -213,14 +213,18 @@ class Trainer:
 
     @torch.no_grad()
     def update_coverage(self) -> None:
-        """Coverage matches for each pair with estimated matches, through V as trained so
-        far (``coverage.coverage_matches``). A pair trained without matches gets none: its
-        flow has nothing to carry the source near the target yet (not measured)."""
+        """Coverage matches for each pair with estimated matches and a bare cloud among its
+        keyframes, through V as trained so far (``coverage.coverage_matches``). Two meshes
+        get none: their estimated matches are dense and mostly right, and the extra rows
+        made the mesh pair worse (docs/method.md, *Coverage matches*). Nor does a pair
+        trained without matches: its flow has nothing to carry the source near the target
+        yet (not measured)."""
         for pair in self.data.pairs:
-            if not pair.estimated or len(pair.match_source) < 3:
+            two_meshes = pair.source.from_mesh and pair.target.from_mesh
+            if not pair.estimated or two_meshes or len(pair.match_source) < 3:
                 continue
-            src = pair.source.points[self.cover_rows(pair.index, len(pair.source), 0)]
-            tgt = pair.target.points[self.cover_rows(pair.index, len(pair.target), 1)]
+            src = pair.source.points[self._cover_rows(pair.index, len(pair.source), 0)]
+            tgt = pair.target.points[self._cover_rows(pair.index, len(pair.target), 1)]
             code = self.net.pair_code(torch.full((len(src),), pair.index, dtype=torch.long))
             moved = carry(self.net, src, code, self.cfg).numpy()
             tgt_np = tgt.numpy()
@@ -228,8 +232,8 @@ class Trainer:
             s_idx, t_idx = coverage_matches(moved, tgt_np, pair.match_target.numpy(), diameter)
             pair.cover_source, pair.cover_target = src[s_idx], tgt[t_idx]
 
-    def cover_rows(self, pair: int, n: int, side: int) -> np.ndarray:
-        """The pool rows a pair's coverage check uses, the same at every re-check."""
+    def _cover_rows(self, pair: int, n: int, side: int) -> np.ndarray:
+        """The pool rows a pair's coverage checks use, the same at every check."""
         rng = np.random.default_rng([self.cfg.seed, pair, side])
         return np.sort(rng.choice(n, min(n, COVER_POINTS), replace=False))
 
