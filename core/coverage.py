@@ -15,6 +15,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+# Pool points per side that a coverage check carries and compares (a subset: its cost is a
+# few V evaluations and two k-d trees, whatever the pool's size).
+POINTS = 4000
+# The weight of a coverage match in the matching term beside an estimated one's confidence
+# (at most 1): a guess from the flow so far, not the matcher's evidence.
+WEIGHT = 0.5
+
 
 def coverage_matches(carried: np.ndarray, targets: np.ndarray, matched_targets: np.ndarray,
                      diameter: float, gap: float = 0.025,

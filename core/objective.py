@@ -15,15 +15,11 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from . import coverage
 from . import losses as L
 from .config import TrainConfig
 from .model import FourDeformNet
 from .sampling import PairData, box_samples, draw, draw_weighted, near_samples
-
-
-# The weight of a coverage match (``coverage.coverage_matches``) beside an estimated one's
-# confidence (at most 1): a guess from the flow so far, not the matcher's evidence.
-COVER_WEIGHT = 0.5
 
 
 @dataclass
@@ -86,7 +82,7 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
             i = draw(len(p.cover_source), max(1, n_match // 2), gen)
             parts["match"].append(tag(p.cover_source[i], p))
             parts["match_target"].append(p.cover_target[i])
-            parts["match_weight"].append(torch.full((len(i),), COVER_WEIGHT))
+            parts["match_weight"].append(torch.full((len(i),), coverage.WEIGHT))
         for pool, side in ((p.source, "src"), (p.target, "tgt")):
             j = draw(len(pool), n_surf, gen)
             parts[f"{side}_surface"].append(tag(pool.points[j], p))

@@ -21,11 +21,10 @@ from typing import Callable
 import numpy as np
 import torch
 
-from . import landing
+from . import coverage, landing
 from .advect import advect_normalised
 from .config import TrainConfig
 from .correspondence import PairMatches, match_summary, resolve_correspondences
-from .coverage import coverage_matches
 from .keyframes import Keyframe, Normalisation, Sequence
 from .landing import PairLanding
 from .model import FourDeformNet, ShapeModel, Timeline
@@ -35,9 +34,6 @@ from .runtime import configure_torch
 from .sampling import PairData, pair_data, surface_pool
 
 CHECKPOINT_VERSION = 1
-# Pool points per side that a coverage check carries and compares (a subset: its cost is a
-# few V evaluations and two k-d trees, whatever the pool's size).
-COVER_POINTS = 4000
 
 
 @dataclass
@@ -229,13 +225,14 @@ class Trainer:
             moved = carry(self.net, src, code, self.cfg).numpy()
             tgt_np = tgt.numpy()
             diameter = float(np.linalg.norm(np.ptp(tgt_np, axis=0)))
-            s_idx, t_idx = coverage_matches(moved, tgt_np, pair.match_target.numpy(), diameter)
+            s_idx, t_idx = coverage.coverage_matches(moved, tgt_np, pair.match_target.numpy(),
+                                                     diameter)
             pair.cover_source, pair.cover_target = src[s_idx], tgt[t_idx]
 
     def _cover_rows(self, pair: int, n: int, side: int) -> np.ndarray:
         """The pool rows a pair's coverage checks use, the same at every check."""
         rng = np.random.default_rng([self.cfg.seed, pair, side])
-        return np.sort(rng.choice(n, min(n, COVER_POINTS), replace=False))
+        return np.sort(rng.choice(n, min(n, coverage.POINTS), replace=False))
 
     def run(self, on_progress: ProgressCallback | None = None,
             on_checkpoint: CheckpointCallback | None = None,

@@ -79,8 +79,7 @@ def main(argv: list[str] | None = None) -> None:
         right = np.linalg.norm(a.canonical[c.source] - b.canonical[c.target], axis=1) \
             < 0.05 * DIAMETER
         share = len(c) / len(m.source_rows)
-        rows.append((m.agreement, share, float(right.mean()) if len(c) else 0.0, len(c),
-                     m.area_distortion))
+        rows.append((m.agreement, share, float(right.mean()) if len(c) else 0.0, len(c)))
         print(f"| {i} | {kind} | {m.agreement:.3f} | {m.area_distortion:.3f} | {share:.3f} "
               f"| {rows[-1][2]:.1%} |", flush=True)
     print("\n| min agreement | pairs through | their kept matches right (pooled) | worst pair |")
