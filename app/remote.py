@@ -56,6 +56,8 @@ def train(api: Client, args: argparse.Namespace) -> int:
                "unreliable_matches": args.unreliable_matches}
     options |= {k: v for k, v in (("budget_s", args.budget_s), ("steps", args.steps))
                 if v is not None}
+    if args.no_coverage:
+        options["coverage_matches"] = False
     weights = parse_weights(args.weight)
     if weights:
         options["weights"] = weights

@@ -62,6 +62,11 @@ class SequenceOptions(BaseModel):
         None, description="the keyframes' up axis, for viewers; default: the axis along "
                           "which the first keyframe is clearly longest (a standing body's "
                           "height), else y")
+    coverage_matches: bool = Field(
+        True, description="on a pair with a bare point cloud or scan and estimated matches, "
+                          "give the target's parts the matches leave bare the nearest source "
+                          "point as V carries it during training (docs/method.md, *Coverage "
+                          "matches*); false trains on the estimated matches alone")
     weights: RegulariserWeights | None = Field(
         None, description="re-weigh the velocity field's regularisers: lower rigidity follows "
                           "the matches more freely, higher keeps limbs stiffer and areas "
@@ -152,6 +157,8 @@ def train_config(options: dict) -> TrainConfig:
         overrides["budget_s"] = opts.budget_s
     if opts.steps is not None:
         overrides["steps"] = opts.steps
+    if not opts.coverage_matches:
+        overrides["coverage_checks"] = ()
     cfg = preset(opts.preset, **overrides)
     if opts.weights is not None:
         cfg = cfg.with_regularisers(**opts.weights.model_dump(exclude_none=True))

@@ -1,7 +1,7 @@
 """Command line: train a sequence offline and query frames from the saved model.
 
     fourdeform train KEYFRAME_FILE... -o MODEL [--times T...] [--corr FILE]... [--same-order]
-                     [--no-corr] [--unreliable-matches train_without|refuse]
+                     [--no-corr] [--unreliable-matches train_without|refuse] [--no-coverage]
                      [--corr-fraction F] [--budget-s S] [--preset draft|default|high]
                      [--weight NAME=VALUE]...
     fourdeform frame MODEL --t T [--kind mesh|points|advected] [--resolution R]
@@ -94,6 +94,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         overrides["budget_s"] = args.budget_s
     if args.steps is not None:
         overrides["steps"] = args.steps
+    if args.no_coverage:
+        overrides["coverage_checks"] = ()
     cfg = preset(args.preset, **overrides).with_regularisers(**parse_weights(args.weight))
     seq = Sequence(keyframes, None if args.times is None else np.asarray(args.times), corr)
     t0 = time.perf_counter()
@@ -152,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=["train_without", "refuse"],
                    help="a pair whose estimated matches cannot be trusted: train it without "
                         "matches (default) or stop with an error")
+    t.add_argument("--no-coverage", action="store_true",
+                   help="no coverage matches: a pair with a bare cloud and estimated matches "
+                        "trains on those matches alone")
     t.add_argument("--corr-fraction", type=float, help="keep this random fraction of matches")
     t.add_argument("--budget-s", type=float, help="wall-time budget in seconds")
     t.add_argument("--steps", type=int, help="maximum optimiser steps")

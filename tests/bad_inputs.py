@@ -135,6 +135,7 @@ def corpus():
     yield "steps too few", good, json.dumps({"options": {"steps": 1}})
     yield "negative weight", good, json.dumps({"options": {"weights": {"distortion": -1}}})
     yield "unknown weight", good, json.dumps({"options": {"weights": {"rigidity": 1}}})
+    yield "coverage not a switch", good, json.dumps({"options": {"coverage_matches": "often"}})
 
 
 # What each refusal must tell the client (a part of its detail); every one is a 422.
@@ -201,4 +202,5 @@ EXPECTED = {
     'steps too few': 'options.steps: Input should be greater than or equal to 10',
     'negative weight': 'options.weights.distortion: Input should be greater than or equal to 0',
     'unknown weight': 'options.weights.rigidity: Extra inputs are not permitted',
+    'coverage not a switch': 'options.coverage_matches: Input should be a valid boolean',
 }

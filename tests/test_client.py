@@ -105,8 +105,10 @@ def test_the_command_line_trains_and_queries_through_the_service(service, sphere
     for i, pts in enumerate(unmatchable_clouds()):
         np.save(tmp_path / f"c{i}.npy", pts)
     none = _cli("train", str(tmp_path / "c0.npy"), str(tmp_path / "c1.npy"), "--no-corr",
-                "--preset", "draft", "--budget-s", "2", "-o", str(tmp_path / "n.fdm"), *server)
+                "--preset", "draft", "--budget-s", "2", "-o", str(tmp_path / "n.fdm"),
+                "--no-coverage", *server)
     assert none.returncode == 0 and "pair 0→1: 0 none matches" in none.stderr, none.stderr
+    assert artifact.loads((tmp_path / "n.fdm").read_bytes()).config.coverage_checks == ()
     missing = _cli("frame", "no-such-sequence", "--t", "0.5", "-o", str(tmp_path / "x.ply"),
                    *server)
     assert missing.returncode == 2 and "error: no sequence no-such-sequence (404" in missing.stderr
