@@ -51,6 +51,13 @@ class PairData:
     cover_source: Tensor | None = None    # (C, 3)
     cover_target: Tensor | None = None    # (C, 3)
 
+    @property
+    def estimated_with_cloud(self) -> bool:
+        """Trained on estimated matches with a bare cloud (or scan) on either side: the pairs
+        that get coverage matches and, by default, the acceleration term (docs/method.md)."""
+        two_meshes = self.source.from_mesh and self.target.from_mesh
+        return self.estimated and len(self.match_source) > 0 and not two_meshes
+
 
 def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) -> SurfacePool:
     """Area-uniform samples with face normals for a mesh; the points for a cloud."""

@@ -119,13 +119,6 @@ def _with_normals(seq: Sequence) -> Sequence:
     return Sequence(kfs, seq.times, seq.correspondences)
 
 
-def _estimated_cloud_pair(prepared: PreparedSequence) -> bool:
-    """Whether a pair with a bare point cloud among its keyframes has estimated matches."""
-    kfs = prepared.keyframes
-    return any(m.origin == "estimated" and not (kfs[m.pair].is_mesh and kfs[m.pair + 1].is_mesh)
-               for m in prepared.matches)
-
-
 def phase_at(p: float, cfg: TrainConfig) -> tuple[str, float]:
     """(phase name, coupling weight) at progress p."""
     if p < cfg.warmup_fraction:
@@ -146,7 +139,8 @@ class Trainer:
 
     def __init__(self, prepared: PreparedSequence, cfg: TrainConfig) -> None:
         self.data = prepared
-        self.cfg = cfg = cfg.with_default_acceleration(_estimated_cloud_pair(prepared))
+        self.cfg = cfg = cfg.with_default_acceleration(
+            any(p.estimated_with_cloud for p in prepared.pairs))
         torch.manual_seed(cfg.seed)
         self.net = FourDeformNet(len(prepared.keyframes), cfg)
         self.opt_phi = torch.optim.Adam(self.net.implicit.parameters(),
@@ -216,8 +210,7 @@ class Trainer:
         trained without matches: its flow has nothing to carry the source near the target
         yet (not measured)."""
         for pair in self.data.pairs:
-            two_meshes = pair.source.from_mesh and pair.target.from_mesh
-            if not pair.estimated or two_meshes or len(pair.match_source) < 3:
+            if not pair.estimated_with_cloud or len(pair.match_source) < 3:
                 continue
             src = pair.source.points[self._cover_rows(pair.index, len(pair.source), 0)]
             tgt = pair.target.points[self._cover_rows(pair.index, len(pair.target), 1)]
