@@ -13,7 +13,8 @@ estimator kept (and their mean geodesic error in cm), plus the number kept (or "
 too few pass its checks to be trusted), the map's agreement with the learned embedding's own
 map (pairs that are not two meshes; below ``SpectralOptions.min_agreement`` the pair is
 refused), the map's area distortion (``functional_map.area_distortion``: 0 for a map that
-keeps area) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
+keeps area), its tear share (``SpectralMatch.tear``: neighbouring points sent more than a
+tenth of the diameter apart) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
 ground-truth target mesh; a point-cloud or scan point stands for the mesh vertex its
 ground-truth triangle weights most.
 """
@@ -172,7 +173,8 @@ def run_case(case: Case, n_points: int, seed: int, matcher: str = "spectral") ->
     return {"dense_err": d_err, "dense_ok": d_ok, "kept_err": k_err, "kept_ok": k_ok,
             "kept_cm": k_cm, "kept": kept, "n": len(case.source.vertices), "seconds": seconds,
             "agreement": "—" if agreement is None else f"{agreement:.2f}",
-            "distortion": "—" if distortion is None else f"{distortion:.3f}"}
+            "distortion": "—" if distortion is None else f"{distortion:.3f}",
+            "tear": f"{getattr(dense, 'tear', 0.0):.4f}"}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -189,8 +191,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     print(f"data: {args.data}, matcher: {args.matcher}\n")
     print("| pair | input | points | dense geo err/√A | dense ≤5% | kept | kept geo err/√A "
-          "| kept ≤5% | kept mean err (cm) | agreement | area distortion | seconds |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| kept ≤5% | kept mean err (cm) | agreement | area distortion | tear | seconds |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for kind in args.inputs.split(","):
         for pair in args.cases.split(","):
             case = load_case(args.data, pair, kind, args.seed)
@@ -200,7 +202,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"| {pair} | {kind} | {r['n']} | {r['dense_err']:.4f} "
                   f"| {100 * r['dense_ok']:.1f}% "
                   f"| {r['kept']} | {r['kept_err']:.4f} | {100 * r['kept_ok']:.1f}% "
-                  f"| {r['kept_cm']:.2f} | {r['agreement']} | {r['distortion']} "
+                  f"| {r['kept_cm']:.2f} | {r['agreement']} | {r['distortion']} | {r['tear']} "
                   f"| {r['seconds']:.1f} |", flush=True)
 
 

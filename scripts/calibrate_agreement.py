@@ -68,8 +68,8 @@ def main(argv: list[str] | None = None) -> None:
     # The gate off, so every pair's map is seen.
     options = SpectralOptions(min_agreement=0.0)
     rows = []
-    print("| pair | kind | agreement | area distortion | kept share | kept right |")
-    print("|---|---|---|---|---|---|")
+    print("| pair | kind | agreement | area distortion | tear | kept share | kept right |")
+    print("|---|---|---|---|---|---|---|")
     for i in range(args.pairs):
         kind = KINDS[i % len(KINDS)]
         a, b, turn = pair(rng, kind, args.points, args.turned)
@@ -80,8 +80,8 @@ def main(argv: list[str] | None = None) -> None:
             < 0.05 * DIAMETER
         share = len(c) / len(m.source_rows)
         rows.append((m.agreement, share, float(right.mean()) if len(c) else 0.0, len(c)))
-        print(f"| {i} | {kind} | {m.agreement:.3f} | {m.area_distortion:.3f} | {share:.3f} "
-              f"| {rows[-1][2]:.1%} |", flush=True)
+        print(f"| {i} | {kind} | {m.agreement:.3f} | {m.area_distortion:.3f} | {m.tear:.4f} "
+              f"| {share:.3f} | {rows[-1][2]:.1%} |", flush=True)
     print("\n| min agreement | pairs through | their kept matches right (pooled) | worst pair |")
     print("|---|---|---|---|")
     for t in (0.0, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7):

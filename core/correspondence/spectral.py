@@ -71,6 +71,8 @@ class SpectralMatch:
     agreement: float | None = None
     # How far the map's own small functional map is from orthogonal (0: it keeps area).
     area_distortion: float = 0.0
+    # Share of neighbouring input points the dense map sends far apart (``_tear``).
+    tear: float = 0.0
 
 
 def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
@@ -117,6 +119,7 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
             # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
             if best is None or tear < options.tear_margin * best[1]:
                 best = (match, tear)
+        best[0].tear = best[1]
         # Frames are compared size for size (a basis of fewer points fits a map less well).
         chosen.append((float(np.mean(distortion)), best[0]))
     return min(chosen, key=lambda c: c[0])[1]
