@@ -14,9 +14,9 @@ too few pass its checks to be trusted), the map's agreement with the learned emb
 map (pairs that are not two meshes; below ``SpectralOptions.min_agreement`` the pair is
 refused), the map's area distortion (``functional_map.area_distortion``: 0 for a map that
 keeps area), its tear share (``SpectralMatch.tear``: neighbouring points sent more than a
-tenth of the diameter apart) and the seconds taken. Geodesics are heat-method distances (potpourri3d) on the
-ground-truth target mesh; a point-cloud or scan point stands for the mesh vertex its
-ground-truth triangle weights most.
+tenth of the diameter apart) and the seconds taken. Geodesics are heat-method distances
+(potpourri3d) on the ground-truth target mesh; a point-cloud or scan point stands for the
+mesh vertex its ground-truth triangle weights most.
 """
 
 from __future__ import annotations
