@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -97,7 +98,7 @@ def test_every_correspondence_choice_of_the_api_is_on_the_command_line(tmp_path)
     assert "could not estimate reliable correspondences" in refused.stderr
     chosen = _run("train", *clouds, "-o", model, *fast, "--no-corr")
     assert "pair 0→1: 0 none matches" in chosen.stderr and "unreliable" not in chosen.stderr
-    checks = artifact.loads(open(model, "rb").read()).config.coverage_checks
+    checks = artifact.loads(Path(model).read_bytes()).config.coverage_checks
     assert len(checks) > 0                       # coverage matches are on by default ...
     _run("train", *clouds, "-o", model, *fast, "--no-corr", "--no-coverage")
-    assert artifact.loads(open(model, "rb").read()).config.coverage_checks == ()  # ... and off
+    assert artifact.loads(Path(model).read_bytes()).config.coverage_checks == ()  # ... and off
