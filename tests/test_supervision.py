@@ -20,10 +20,7 @@ from conftest import needs
 from service_harness import (POSTGRES_URL, REDIS_URL, ROOT, Service, alive, draft_manifest,
                              free_port, pool_processes, sphere_files, upload, wait_status)
 
-# Short, so the stuck-pool test is quick, but well above what a healthy pool takes to claim
-# its first job on a loaded machine (its first task imports the training code: at 4 s, a CI
-# run at 1.7x the usual time had the reaper kill a healthy worker).
-START_TIMEOUT_S = 20
+START_TIMEOUT_S = 4
 
 
 @pytest.fixture(scope="module", params=["embedded", "postgres+redis"])
