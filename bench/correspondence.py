@@ -170,11 +170,12 @@ def run_case(case: Case, n_points: int, seed: int, matcher: str = "spectral") ->
         (k_err, k_ok, k_cm), kept = score(corr.source, corr.target), str(len(corr))
     agreement = getattr(dense, "agreement", None)
     distortion = getattr(dense, "area_distortion", None)
+    tear = getattr(dense, "tear", None)  # the canonical matcher measures none
     return {"dense_err": d_err, "dense_ok": d_ok, "kept_err": k_err, "kept_ok": k_ok,
             "kept_cm": k_cm, "kept": kept, "n": len(case.source.vertices), "seconds": seconds,
             "agreement": "—" if agreement is None else f"{agreement:.2f}",
             "distortion": "—" if distortion is None else f"{distortion:.3f}",
-            "tear": f"{getattr(dense, 'tear', 0.0):.4f}"}
+            "tear": "—" if tear is None else f"{tear:.4f}"}
 
 
 def main(argv: list[str] | None = None) -> None:
