@@ -11,7 +11,9 @@ from core.correspondence import (UnreliableMatches, estimate_correspondence, mat
                                  resolve_correspondences, rigid_correspondence, spectral_match)
 from core.correspondence.functional_map import (area_distortion, map_to_functional,
                                                  nearest_orthogonal, nearest_rows)
+from core.correspondence.mixed import on_vertices
 from core.correspondence.rigid import rigid_alignment
+from core.correspondence.spectral import SpectralOptions
 from core.correspondence.surface import build_surface
 from core.keyframes import InvalidInput, Keyframe, PairCorrespondence, Sequence
 from service_harness import unmatchable_clouds
@@ -83,6 +85,48 @@ def test_a_bent_posed_pair_is_matched_correctly_by_the_spectral_matcher():
     assert len(c) > 0.2 * len(m.vertices)
     assert np.mean(_correct(m.vertices, c, diameter)) > 0.97
     assert c.confidence.min() > 0 and c.confidence.max() <= 1
+
+
+@pytest.mark.parametrize("mesh_side", ["source", "target"])
+def test_a_mesh_against_a_bare_cloud_is_matched_on_the_mesh_s_own_vertices(mesh_side):
+    # A template mesh against a capture: both are matched as clouds, the matches indexing
+    # the mesh's vertices. The embedding is off: it knows human figures, not this creature.
+    m = _creature()
+    moved = _bend(m.vertices, 40) @ _rot([0, 0, 1], 25).T
+    pts, fid = trimesh.sample.sample_surface(trimesh.Trimesh(moved, m.faces, process=False),
+                                             3000, seed=1)
+    bary = trimesh.triangles.points_to_barycentric(
+        trimesh.Trimesh(moved, m.faces, process=False).triangles[fid], pts)
+    cloud_vertex = m.faces[fid, np.argmax(bary, axis=1)]  # where each cloud point truly is
+    mesh, cloud = Keyframe(m.vertices, m.faces), Keyframe(np.asarray(pts))
+    options = SpectralOptions(embedding_weight=0.0)
+    if mesh_side == "source":
+        match = spectral_match(mesh, cloud, options=options)
+        c = match.correspondence
+        src_vertex, tgt_vertex = c.source, cloud_vertex[c.target]
+        assert c.source.max() < len(m.vertices) and len(np.unique(c.source)) == len(c)
+    else:
+        match = spectral_match(cloud, mesh, options=options)
+        c = match.correspondence
+        src_vertex, tgt_vertex = cloud_vertex[c.source], c.target
+        assert c.target.max() < len(m.vertices)
+    diameter = float(np.linalg.norm(m.extents))
+    right = np.linalg.norm(m.vertices[src_vertex] - m.vertices[tgt_vertex], axis=1) \
+        < 0.05 * diameter
+    assert len(c) > 0.2 * len(match.source_rows)
+    assert right.mean() > 0.9, right.mean()
+    assert len(match.dense) == len(match.source_rows)
+
+
+def test_matches_of_samples_put_on_vertices_keep_the_most_confident_per_vertex():
+    c = PairCorrespondence(np.array([0, 1, 2, 3]), np.array([0, 1, 2, 3]),
+                           np.array([0.2, 0.9, 0.5, 0.4]))
+    s_vertex = np.array([7, 7, 5, 9])     # samples 0 and 1 stand for vertex 7
+    t_vertex = np.array([10, 11, 12, 13])
+    kept, dense, rows = on_vertices(c, np.array([3, 2, 1, 0]), np.arange(4), s_vertex, t_vertex)
+    assert kept.source.tolist() == [5, 7, 9] and kept.target.tolist() == [12, 11, 13]
+    assert kept.confidence.tolist() == [0.5, 0.9, 0.4]
+    assert rows.tolist() == [5, 7, 9] and dense.tolist() == [11, 13, 10]
 
 
 def test_a_turned_copy_is_not_confused_with_its_left_right_flip():

@@ -14,8 +14,10 @@ from scipy.spatial import cKDTree
 from core.correspondence import UnreliableMatches, estimate_correspondence, figures
 from core.correspondence.canonical import canonical_match, pair_frames
 from core.correspondence.embedding import WEIGHTS, embed, load_network
-from core.correspondence.spectral import require_reliable, spectral_match
+from core.correspondence.spectral import SpectralOptions, require_reliable, spectral_match
+from core.correspondence.views import CLOSED, VIEW, openness, seen_from
 from core.keyframes import Keyframe
+from core.normals import oriented_normals
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -124,6 +126,21 @@ def test_the_default_estimator_matches_two_bare_clouds_of_a_posed_figure():
     assert right.mean() > 0.85, right.mean()
 
 
+def test_a_bare_cloud_gets_one_map_whoever_estimated_its_normals():
+    # Training estimates a cloud's normals on all its points for the SDF fit and passes them
+    # on; the benchmark passes the bare cloud. Both must score the same map, also when the
+    # cloud is larger than the working size and so is subsampled before matching.
+    a, b, turn = _posed_pair(77, n=3000)
+    options = SpectralOptions(sizes=(2000,))
+    bare = [Keyframe(x.points @ turn.T) for x in (a, b)]
+    with_normals = [Keyframe(k.vertices, None, oriented_normals(k.vertices)) for k in bare]
+    m1 = spectral_match(*bare, seed=0, options=options)
+    m2 = spectral_match(*with_normals, seed=0, options=options)
+    np.testing.assert_array_equal(m1.dense, m2.dense)
+    np.testing.assert_array_equal(m1.correspondence.source, m2.correspondence.source)
+    assert m1.agreement == m2.agreement and len(m1.correspondence) > 0
+
+
 def test_a_figure_that_turned_between_its_keyframes_is_matched_at_a_turn_for_each():
     # A subject turns between keyframes (73–79° between the first and last keys of the
     # benchmark's capture): with one turn for both, one keyframe is out of the ±25° the
@@ -160,6 +177,41 @@ def test_plane_cut_copies_are_matched_on_their_overlap_or_refused_never_wrong():
         assert len(match.correspondence) > 0.1 * len(b.points)
         outcomes.append("matched")
     assert "matched" in outcomes, outcomes
+
+
+def _whole_and_view(seed: int):
+    """A figure as a whole cloud in one pose, and what one depth camera saw of another."""
+    rng = np.random.default_rng(seed)
+    fig = figures.random_figure(rng)
+    a = figures.sample_surface(fig, figures.random_pose(rng, spread=0.5), 4000, rng)
+    b = figures.sample_surface(fig, figures.random_pose(rng, spread=0.5), 8000, rng)
+    b = figures.depth_view(b, rng)
+    return a, b, figures.rotation(2, rng.uniform(0, 2 * np.pi))
+
+
+def test_a_whole_cloud_against_a_depth_view_is_matched_on_what_the_camera_saw():
+    # A template against a scan. The whole side is cut to what a camera where the view's
+    # normals point would see, and the two views are matched (measured on this pair: 99.9%
+    # of 788 kept matches right; on the whole cloud 37.9% of 496, refused).
+    a, b, turn = _whole_and_view(100)
+    whole, view = Keyframe(a.points @ turn.T), Keyframe(b.points @ turn.T)
+    normals = [oriented_normals(k.vertices) for k in (whole, view)]
+    assert openness(normals[0]) < CLOSED < VIEW < openness(normals[1])
+    match = spectral_match(whole, view)
+    require_reliable(match)
+    assert len(match.source_rows) < 0.8 * len(a.points)  # the unseen back is left out
+    assert match.source_rows.max() < len(a.points)
+    assert _right(a, b, match.correspondence).mean() > 0.9
+
+
+def test_a_camera_far_along_a_sphere_s_view_sees_the_half_facing_it():
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(4000, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    seen = seen_from(p, p, np.array([0.0, 0.0, 20.0]))
+    assert 0.4 < seen.mean() < 0.55
+    assert (p[seen, 2] > -0.05).all()
+    assert openness(p) < 0.05 and openness(p[seen]) > 0.45
 
 
 def test_clouds_the_embedding_disagrees_with_are_refused_with_the_reason():

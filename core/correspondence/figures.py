@@ -18,7 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial import cKDTree
+
+from .views import hidden_point_removal
 
 # name: (parent joint, rest position). The root joint has no parent.
 JOINTS: dict[str, tuple[str | None, tuple[float, float, float]]] = {
@@ -323,14 +325,7 @@ def depth_view(sample: Sample, rng: np.random.Generator) -> Sample:
     view = np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
     cam = centre + view * extent * rng.uniform(1.2, 2.5)
     facing = sample.normals @ view > 0.05  # normals pointing back at the camera
-    # Katz et al. 2007: spherical flip about the camera; visible points lie on the hull.
-    q = sample.points - cam
-    norm = np.linalg.norm(q, axis=1, keepdims=True)
-    radius = norm.max() * 10 ** 2.5
-    flipped = q + 2 * (radius - norm) * q / norm
-    hull = ConvexHull(np.vstack([flipped, np.zeros(3)]))
-    visible = np.zeros(len(q), bool)
-    visible[hull.vertices[hull.vertices < len(q)]] = True
+    visible = hidden_point_removal(sample.points, cam)
     # Hidden point removal alone is sparse on a random sample: widen it to neighbours that
     # face the camera.
     tree = cKDTree(sample.points[visible])

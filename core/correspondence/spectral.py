@@ -20,6 +20,8 @@ figure whatever the pose. The functional map then regularises the embedding's no
 nearest-neighbour map into a smooth one. Such a pair is also refused when its map and the
 embedding's own map disagree on most points (``min_agreement``): the embedding was then
 wrong about the pair (a turn or a shape it does not know), and the map built on it too.
+A mesh against a cloud is matched as two clouds (``mixed``), and a whole surface against a
+single depth view on the part of it the view's camera would see (``views``).
 """
 
 from __future__ import annotations
@@ -31,13 +33,16 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..keyframes import InvalidInput, Keyframe, PairCorrespondence
+from ..normals import oriented_normals
 from .canonical import pair_frames
 from .descriptors import wave_kernel_signature
 from .functional_map import (area_distortion, map_to_functional, nearest_orthogonal,
                              nearest_rows, zoomout)
+from .mixed import as_cloud, on_vertices
 from .orientation import coarse_orientation, local_orientation
 from .rigid import rigid_alignment
-from .surface import Surface, build_surface
+from .surface import NEIGHBOURS, Surface, build_surface
+from .views import as_seen, whole_and_view
 
 
 @dataclass(frozen=True)
@@ -77,6 +82,32 @@ class SpectralMatch:
 
 def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                    options: SpectralOptions = SpectralOptions()) -> SpectralMatch:
+    """The dense map and the kept matches of a pair, in the keyframes' own indices.
+
+    A mesh against a cloud is matched as two clouds (``mixed``), and a whole cloud against a
+    single depth view of it on the part the view's camera would see (``views``).
+    """
+    # A bare cloud's normals are estimated here on all its points, as training estimates them
+    # for the SDF fit (``train.prepare``), not on each working size's subsample: callers then
+    # get one map for one input, whichever of them estimated the normals.
+    source, target = _with_normals(source), _with_normals(target)
+    if source.is_mesh != target.is_mesh:
+        (s_cloud, s_rows), (t_cloud, t_rows) = as_cloud(source, seed), as_cloud(target, seed + 1)
+        return _on_rows(spectral_match(s_cloud, t_cloud, seed, options), s_rows, t_rows)
+    whole = None if source.is_mesh else whole_and_view(source, target)
+    if whole == 0:
+        seen, rows = as_seen(source, target)
+        return _on_rows(_match_pair(seen, target, seed, options), rows,
+                        np.arange(len(target.vertices)))
+    if whole == 1:
+        seen, rows = as_seen(target, source)
+        return _on_rows(_match_pair(source, seen, seed, options),
+                        np.arange(len(source.vertices)), rows)
+    return _match_pair(source, target, seed, options)
+
+
+def _match_pair(source: Keyframe, target: Keyframe, seed: int,
+                options: SpectralOptions) -> SpectralMatch:
     """Match at each working size in ``options.sizes`` and keep the map that tears least (for
     a pair with a cloud, in each candidate frame of the embedding, ``canonical.pair_frames``,
     keeping the frame whose maps keep area better).
@@ -123,6 +154,20 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
         # Frames are compared size for size (a basis of fewer points fits a map less well).
         chosen.append((float(np.mean(distortion)), best[0]))
     return min(chosen, key=lambda c: c[0])[1]
+
+
+def _on_rows(match: SpectralMatch, s_rows: np.ndarray, t_rows: np.ndarray) -> SpectralMatch:
+    """A map between stand-ins (a mesh's samples, a cut-down view) put on the keyframes' own
+    points: ``s_rows[i]`` is the source point that stand-in i is, ``t_rows`` the same."""
+    match.correspondence, match.dense, match.source_rows = on_vertices(
+        match.correspondence, match.dense, match.source_rows, s_rows, t_rows)
+    return match
+
+
+def _with_normals(kf: Keyframe) -> Keyframe:
+    if kf.is_mesh or kf.normals is not None:
+        return kf
+    return Keyframe(kf.vertices, None, oriented_normals(kf.vertices, NEIGHBOURS))
 
 
 class UnreliableMatches(InvalidInput):
