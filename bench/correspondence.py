@@ -2,7 +2,8 @@
 
     python -m bench.correspondence --data ../shared/data/human-5k [--cases a01,a04,b,c,d,e]
                                    (also a12, a23, a34: the sequence's other pairs)
-                                   [--inputs mesh,pc,scan] [--points 400]
+                                   [--inputs mesh,pc,scan,mesh-pc,mesh-scan,pc-scan]
+                                   [--points 400]
                                    [--matcher spectral|canonical]
 
 For every pair and input kind it runs the spectral matcher behind
@@ -16,7 +17,10 @@ refused), the map's area distortion (``functional_map.area_distortion``: 0 for a
 keeps area), its tear share (``SpectralMatch.tear``: neighbouring points sent more than a
 tenth of the diameter apart) and the seconds taken. Geodesics are heat-method distances
 (potpourri3d) on the ground-truth target mesh; a point-cloud or scan point stands for the
-mesh vertex its ground-truth triangle weights most.
+mesh vertex its ground-truth triangle weights most. Mixed kinds ``X-Y`` match the source
+keyframe as X against the target as Y: ``mesh-pc`` and ``mesh-scan`` a template fit against a
+capture (what a pipeline that registered only some frames uploads), ``pc-scan`` a whole
+cloud against a single depth view.
 """
 
 from __future__ import annotations
@@ -78,7 +82,14 @@ def _sample(mesh: trimesh.Trimesh, n: int, seed: int) -> tuple[np.ndarray, np.nd
     return np.asarray(pts), _nearest_corner(np.asarray(mesh.faces), fid, bary)
 
 
+SCANS = {"a01": ("key_00", "key_01"), "a04": ("key_00", "key_04"), "e": ("e_src", "e_tgt")}
+KINDS = ("mesh", "pc", "scan", "mesh-pc", "mesh-scan", "pc-scan")  # X-Y: X against Y
+
+
 def load_case(data: Path, pair: str, kind: str, seed: int = 0) -> Case | None:
+    """The pair as ``kind`` inputs, or None where the data has no such input for it."""
+    if kind not in KINDS:
+        raise ValueError(kind)
     folder, s_name, t_name = PAIRS[pair]
     base = data / folder
     src, tgt = _mesh(base / f"{s_name}.ply"), _mesh(base / f"{t_name}.ply")
@@ -93,35 +104,39 @@ def load_case(data: Path, pair: str, kind: str, seed: int = 0) -> Case | None:
         gv, gf = np.asarray(tgt.vertices), np.asarray(tgt.faces)
         truth = np.arange(len(src.vertices))
         tgt_vertex = np.arange(len(tgt.vertices))
+    src_kind, _, tgt_kind = kind.rpartition("-")
+    sides = []
+    for side, name, mesh in ((0, s_name, src), (1, t_name, tgt)):
+        side_kind = (src_kind or tgt_kind) if side == 0 else tgt_kind
+        loaded = _side(data, pair, side_kind, side, name, mesh, seed)
+        if loaded is None:
+            return None
+        sides.append(loaded)
+    (source, s_vid), (target, t_vid) = sides
+    return Case(source, target, truth[s_vid], tgt_vertex[t_vid], gv, gf)
+
+
+def _side(data: Path, pair: str, kind: str, side: int, name: str, mesh: trimesh.Trimesh,
+          seed: int) -> tuple[Keyframe, np.ndarray] | None:
+    """One keyframe as a ``kind`` input, and the mesh vertex each of its points stands for."""
     if kind == "mesh":
-        return Case(Keyframe(np.asarray(src.vertices), np.asarray(src.faces)),
-                    Keyframe(np.asarray(tgt.vertices), np.asarray(tgt.faces)),
-                    truth, tgt_vertex, gv, gf)
+        return Keyframe(np.asarray(mesh.vertices), np.asarray(mesh.faces)), \
+            np.arange(len(mesh.vertices))
     if kind == "pc":
         if pair == "d":
             return None
-        if folder == "a_motion":  # the shipped independent samples
-            pcs, vids = [], []
-            for name, mesh in ((s_name, src), (t_name, tgt)):
-                pcs.append(np.asarray(trimesh.load(base / f"{name}_pc.ply").vertices))
-                g = np.load(base / f"{name}_pc_gt.npz")
-                vids.append(_nearest_corner(np.asarray(mesh.faces), g["face_id"], g["bary"]))
-        else:
-            (ps, vs), (pt, vt) = _sample(src, 10_000, seed), _sample(tgt, 10_000, seed + 1)
-            pcs, vids = [ps, pt], [vs, vt]
-        return Case(Keyframe(pcs[0]), Keyframe(pcs[1]), truth[vids[0]], tgt_vertex[vids[1]]
-                    if pair != "d" else vids[1], gv, gf)
-    if kind == "scan":
-        scans = data / "f_scans"
-        names = {"a01": ("key_00", "key_01"), "a04": ("key_00", "key_04"), "e": ("e_src", "e_tgt")}
-        if pair not in names:
-            return None
-        kfs, vids = [], []
-        for name in names[pair]:
-            kfs.append(Keyframe(np.asarray(trimesh.load(scans / f"{name}_scan.ply").vertices)))
-            vids.append(np.load(scans / f"{name}_scan_gt.npz")["vertex_id"])
-        return Case(kfs[0], kfs[1], truth[vids[0]], tgt_vertex[vids[1]], gv, gf)
-    raise ValueError(kind)
+        if PAIRS[pair][0] == "a_motion":  # the shipped independent samples
+            base = data / "a_motion"
+            g = np.load(base / f"{name}_pc_gt.npz")
+            pts = np.asarray(trimesh.load(base / f"{name}_pc.ply").vertices)
+            return Keyframe(pts), _nearest_corner(np.asarray(mesh.faces), g["face_id"], g["bary"])
+        pts, vid = _sample(mesh, 10_000, seed + side)
+        return Keyframe(pts), vid
+    if pair not in SCANS:  # kind == "scan"
+        return None
+    scan = data / "f_scans" / SCANS[pair][side]
+    return Keyframe(np.asarray(trimesh.load(f"{scan}_scan.ply").vertices)), \
+        np.load(f"{scan}_scan_gt.npz")["vertex_id"]
 
 
 def geodesic_errors(case: Case, src_idx: np.ndarray, tgt_idx: np.ndarray,
@@ -183,7 +198,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--data", type=Path, default=Path("../shared/data/human-5k"))
     ap.add_argument("--cases", default="a01,a04,b,c,d,e",
                     help=f"pairs to run, from {', '.join(PAIRS)}")
-    ap.add_argument("--inputs", default="mesh,pc,scan")
+    ap.add_argument("--inputs", default="mesh,pc,scan",
+                    help=f"input kinds, from {', '.join(KINDS)}")
     ap.add_argument("--points", type=int, default=400, help="points scored per case")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--matcher", choices=("spectral", "canonical"), default="spectral",

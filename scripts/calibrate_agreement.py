@@ -1,12 +1,14 @@
 """Where to set the spectral matcher's embedding-agreement gate, measured on procedural pairs.
 
     python scripts/calibrate_agreement.py [--pairs 24] [--seed 7] [--points 6000] [--turned 0]
+                                          [--kinds whole,cut,depth,other figure]
 
 Each pair is one random figure (``core.correspondence.figures``: no benchmark, no body model)
 in two random poses, turned about the up axis together (one capture) and put in turn as two
 whole clouds, a whole cloud and a plane-cut one, two depth views from one camera, or
 two whole clouds of *different* figures (non-isometric), with a box beside the target in
-some; ``--turned D`` also turns the second pose by up to ±D degrees (a subject that turned
+some (``--kinds`` also offers ``view``: a whole cloud against one depth view of the other
+pose); ``--turned D`` also turns the second pose by up to ±D degrees (a subject that turned
 between keyframes). ``spectral_match`` matches it as the service does; the figures'
 canonical positions say which kept matches are right (within 5% of the reference figure's
 diameter). Printed: every pair's agreement (``SpectralMatch.agreement``) and kept share with
@@ -32,7 +34,8 @@ from core.correspondence import figures  # noqa: E402
 from core.correspondence.spectral import SpectralOptions, spectral_match  # noqa: E402
 from core.keyframes import Keyframe  # noqa: E402
 
-KINDS = ("whole", "cut", "depth", "other figure")
+KINDS = ("whole", "cut", "depth", "other figure")  # the default cycle, replayed by seed
+EXTRA_KINDS = ("view",)
 DIAMETER = float(np.linalg.norm(np.ptp(figures.REST, axis=0)))
 
 
@@ -46,6 +49,8 @@ def pair(rng: np.random.Generator, kind: str, n: int, turned: float = 0.0):
         b = replace(b, points=b.points @ r.T, normals=b.normals @ r.T)
     if kind == "cut":
         b = figures.plane_cut(b, rng)
+    elif kind == "view":  # a whole template against what one camera saw of the other pose
+        b = figures.depth_view(b, rng)
     elif kind == "depth":  # one camera, as in a capture: the same view of both poses
         camera = int(rng.integers(2**31))
         a = figures.depth_view(a, np.random.default_rng(camera))
@@ -63,7 +68,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--points", type=int, default=6000)
     ap.add_argument("--turned", type=float, default=0.0,
                     help="turn the second pose by up to ± this many degrees")
+    ap.add_argument("--kinds", default=",".join(KINDS),
+                    help=f"pair kinds cycled through, from {', '.join(KINDS + EXTRA_KINDS)}")
     args = ap.parse_args(argv)
+    kinds = args.kinds.split(",")
+    if unknown := set(kinds) - set(KINDS + EXTRA_KINDS):
+        ap.error(f"unknown kinds: {', '.join(sorted(unknown))}")
     rng = np.random.default_rng(args.seed)
     # The gate off, so every pair's map is seen.
     options = SpectralOptions(min_agreement=0.0)
@@ -71,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     print("| pair | kind | agreement | area distortion | tear | kept share | kept right |")
     print("|---|---|---|---|---|---|---|")
     for i in range(args.pairs):
-        kind = KINDS[i % len(KINDS)]
+        kind = kinds[i % len(kinds)]
         a, b, turn = pair(rng, kind, args.points, args.turned)
         m = spectral_match(Keyframe(a.points @ turn.T), Keyframe(b.points @ turn.T),
                            seed=i, options=options)

@@ -45,6 +45,14 @@ def test_correspondence_benchmark_runs(shared_data, capsys):
     assert "| a01 | mesh |" in capsys.readouterr().out
 
 
+def test_correspondence_benchmark_loads_mixed_pairs_with_their_truth(shared_data):
+    case = correspondence.load_case(shared_data / "human-5k", "a01", "mesh-scan")
+    assert case.source.is_mesh and not case.target.is_mesh
+    assert len(case.src_truth) == len(case.source.vertices)
+    assert len(case.tgt_vertex) == len(case.target.vertices)
+    assert correspondence.load_case(shared_data / "human-5k", "d", "mesh-scan") is None
+
+
 def test_quality_benchmark_runs_and_draws_its_picture(shared_data, capsys, tmp_path):
     quality.main(["--data", str(shared_data / "human-5k"), "--scenarios", "pair",
                   "--budget", "2", "--resolution", "32", "--pictures", str(tmp_path)])
