@@ -95,14 +95,15 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
         (s_cloud, s_rows), (t_cloud, t_rows) = as_cloud(source, seed), as_cloud(target, seed + 1)
         return _on_rows(spectral_match(s_cloud, t_cloud, seed, options), s_rows, t_rows)
     whole = None if source.is_mesh else whole_and_view(source, target)
-    if whole == 0:
-        seen, rows = as_seen(source, target)
-        return _on_rows(_match_pair(seen, target, seed, options), rows,
-                        np.arange(len(target.vertices)))
-    if whole == 1:
-        seen, rows = as_seen(target, source)
-        return _on_rows(_match_pair(source, seen, seed, options),
-                        np.arange(len(source.vertices)), rows)
+    if whole is not None:
+        seen, rows = as_seen(*((source, target) if whole == 0 else (target, source)))
+        # Too little seen for a basis of its own: matched whole, as before the cut existed.
+        if len(rows) >= 2 * (options.n_eigen + 2):
+            if whole == 0:
+                return _on_rows(_match_pair(seen, target, seed, options), rows,
+                                np.arange(len(target.vertices)))
+            return _on_rows(_match_pair(source, seen, seed, options),
+                            np.arange(len(source.vertices)), rows)
     return _match_pair(source, target, seed, options)
 
 
