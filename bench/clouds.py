@@ -2,7 +2,7 @@
 
     python -m bench.clouds [--data ../shared/data/human-13k] [--keys 0,1] [--budget 120]
                            [--resolution 128] [--seed 0] [--correspondences estimated|none]
-                           [--inputs pc|scan] [--weight NAME=VALUE]...
+                           [--inputs pc|scan|mesh-pc|mesh-scan] [--weight NAME=VALUE]...
 
 Two keyframes of ``a_motion`` given as their shipped bare clouds (``key_0k_pc.ply``:
 independent surface samples, no faces, no matches), trained with the default configuration
@@ -21,7 +21,9 @@ the estimation.
 ``--inputs scan`` gives the keys as their single-view depth scans instead (``f_scans``, about
 22% of the body seen, depth noise), scored the same way: the carried points against their
 true positions are the figures that mean the same there; the meshes' distances to the whole
-true body count the 78% no scan saw.
+true body count the 78% no scan saw. ``--inputs mesh-pc`` and ``mesh-scan`` give the first key
+as its true mesh (a template fit) and the second as its cloud or scan: "cloud 0" is then the
+template's vertices, and the advected mesh the template carried.
 """
 
 from __future__ import annotations
@@ -53,15 +55,22 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     verts = np.load(a / "verts_mocap.npy")
     times = np.load(a / "times_s.npy")
     key_frames = np.nonzero(np.load(a / "is_key.npy"))[0][list(keys)]
-    folder, suffix = (a, "pc") if inputs == "pc" else (data / "f_scans", "scan")
+    template, _, target = inputs.rpartition("-")
+    folder, suffix = (a, "pc") if target == "pc" else (data / "f_scans", "scan")
     clouds = [np.asarray(trimesh.load(folder / f"key_{k:02d}_{suffix}.ply",
                                       process=False).vertices) for k in keys]
-    gt0 = dict(np.load(folder / f"key_{keys[0]:02d}_{suffix}_gt.npz"))
+    kfs = [Keyframe(c) for c in clouds]
+    if template:  # key 0 as its true mesh: its vertices are the points carried
+        clouds[0] = verts[key_frames[0]]
+        kfs[0] = Keyframe(clouds[0], faces)
+        gt0 = _vertices_on_faces(faces, len(clouds[0]))
+    else:
+        gt0 = dict(np.load(folder / f"key_{keys[0]:02d}_{suffix}_gt.npz"))
     corr = [None] if matches == "estimated" else [PairCorrespondence.none()]
     cfg = TrainConfig(budget_s=budget, steps=100_000, seed=seed).with_regularisers(
         **(weights or {}))
     t0 = time.perf_counter()
-    result = train(Sequence([Keyframe(c) for c in clouds], times[key_frames], corr), cfg)
+    result = train(Sequence(kfs, times[key_frames], corr), cfg)
     seconds = time.perf_counter() - t0
     model = result.model
     f0, f1 = key_frames
@@ -110,6 +119,15 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
             **{f"{k}sa": surface_area_std(v) if v else None for k, v in areas.items()}}
 
 
+def _vertices_on_faces(faces: np.ndarray, n: int) -> dict:
+    """Each vertex as a point on the mesh (a triangle it is a corner of, weight 1 there), in
+    the form of the clouds' ground truth."""
+    face_id, corner = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    for c in range(3):
+        face_id[faces[:, c]], corner[faces[:, c]] = np.arange(len(faces)), c
+    return {"face_id": face_id, "bary": np.eye(3)[corner]}
+
+
 def table(results: list[dict]) -> str:
     fmt = lambda x, s=1.0, d=2: "—" if x is None else f"{s * x:.{d}f}"  # noqa: E731
     ratio = lambda a, b: "—" if a is None or b is None else f"{a / b:.2f}×"  # noqa: E731
@@ -142,8 +160,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--correspondences", choices=["estimated", "none"], default="estimated")
-    ap.add_argument("--inputs", choices=["pc", "scan"], default="pc",
-                    help="the keys' shipped bare clouds, or their single-view depth scans")
+    ap.add_argument("--inputs", choices=["pc", "scan", "mesh-pc", "mesh-scan"], default="pc",
+                    help="the keys' shipped bare clouds, or their single-view depth scans; "
+                         "mesh-X: the first key as its true mesh (a template) against X")
     ap.add_argument("--weight", action="append", metavar="NAME=VALUE",
                     help="re-weigh a regulariser of V, as `fourdeform train --weight`")
     args = ap.parse_args(argv)

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
+import trimesh
+
 from bench import clouds, correspondence, landing, load, quality, speed
 
 
@@ -116,3 +119,12 @@ def test_cloud_benchmark_scores_both_meshes_and_the_carried_cloud(shared_data, c
     if cells[3].startswith("estimated"):                  # a matched pair is advected too
         assert float(cells[6]) > 0 and all(float(x) > 0 for x in cells[12].split(" / "))
         assert 0.0 <= float(cells[18].rstrip("%")) <= 100.0    # the flow's torn share
+
+
+def test_a_template_s_vertices_are_scored_as_points_on_its_own_mesh():
+    from bench.quality import points_on_mesh
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    moved = v * [1.0, 2.0, 0.5]
+    gt = clouds._vertices_on_faces(f, len(v))
+    np.testing.assert_allclose(points_on_mesh(moved, f, gt), moved)
