@@ -189,19 +189,28 @@ def _whole_and_view(seed: int):
     return a, b, figures.rotation(2, rng.uniform(0, 2 * np.pi))
 
 
-def test_a_whole_cloud_against_a_depth_view_is_matched_on_what_the_camera_saw():
-    # A template against a scan. The whole side is cut to what a camera where the view's
-    # normals point would see, and the two views are matched (measured on this pair: 99.9%
-    # of 788 kept matches right; on the whole cloud 37.9% of 496, refused).
+@pytest.mark.parametrize("view_first", [False, True])
+def test_a_whole_cloud_against_a_depth_view_is_matched_on_what_the_camera_saw(view_first):
+    # A template against a scan, and a scan against a template. The whole side is cut to
+    # what a camera where the view's normals point would see, and the two views are matched
+    # (measured on this pair: 99.9% of 788 kept matches right, 91.5% of 1,512 the other way
+    # round; on the whole cloud 37.9% of 496, refused).
     a, b, turn = _whole_and_view(100)
     whole, view = Keyframe(a.points @ turn.T), Keyframe(b.points @ turn.T)
     normals = [oriented_normals(k.vertices) for k in (whole, view)]
     assert openness(normals[0]) < CLOSED < VIEW < openness(normals[1])
-    match = spectral_match(whole, view)
-    require_reliable(match)
-    assert len(match.source_rows) < 0.8 * len(a.points)  # the unseen back is left out
-    assert match.source_rows.max() < len(a.points)
-    assert _right(a, b, match.correspondence).mean() > 0.9
+    if view_first:
+        match = spectral_match(view, whole)
+        require_reliable(match)
+        assert match.dense.max() < len(a.points)
+        assert len(np.unique(match.dense)) < 0.8 * len(a.points)  # the unseen back unused
+        assert _right(b, a, match.correspondence).mean() > 0.85
+    else:
+        match = spectral_match(whole, view)
+        require_reliable(match)
+        assert len(match.source_rows) < 0.8 * len(a.points)  # the unseen back is left out
+        assert match.source_rows.max() < len(a.points)
+        assert _right(a, b, match.correspondence).mean() > 0.9
 
 
 def test_a_camera_far_along_a_sphere_s_view_sees_the_half_facing_it():
