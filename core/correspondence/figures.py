@@ -18,9 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from .views import hidden_point_removal
+from .views import hidden_point_removal, widened
 
 # name: (parent joint, rest position). The root joint has no parent.
 JOINTS: dict[str, tuple[str | None, tuple[float, float, float]]] = {
@@ -326,10 +325,4 @@ def depth_view(sample: Sample, rng: np.random.Generator) -> Sample:
     cam = centre + view * extent * rng.uniform(1.2, 2.5)
     facing = sample.normals @ view > 0.05  # normals pointing back at the camera
     visible = hidden_point_removal(sample.points, cam)
-    # Hidden point removal alone is sparse on a random sample: widen it to neighbours that
-    # face the camera.
-    tree = cKDTree(sample.points[visible])
-    d, _ = tree.query(sample.points)
-    spacing = np.median(cKDTree(sample.points).query(sample.points, 2)[0][:, 1])
-    keep = facing & (d < 3 * spacing) | visible
-    return keep_points(sample, keep)
+    return keep_points(sample, widened(sample.points, visible, facing))

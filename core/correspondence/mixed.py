@@ -5,8 +5,9 @@ points' neighbours, and the two disagree where limbs touch: the cloud's graph gl
 mesh's does not. Its learned embedding was trained on even surface samples, which a mesh's
 vertices are not. So a template mesh against a capture matched 7–19% of its points right
 (the dense maps of the 13k-vertex body's pairs a 0→1, a 0→4, b and e; a 0→1 is 76% right as
-two clouds and 99.5% as two meshes), and every such pair was refused. Sampling the mesh's surface evenly gives the matcher two inputs of one kind;
-each sample then stands for its triangle's nearest corner.
+two clouds and 99.5% as two meshes), and every such pair was refused. Sampling the mesh's
+surface evenly gives the matcher two inputs of one kind; each sample then stands for its
+triangle's nearest corner.
 """
 
 from __future__ import annotations

@@ -50,14 +50,18 @@ def hidden_point_removal(points: np.ndarray, camera: np.ndarray) -> np.ndarray:
     return visible
 
 
-def seen_from(points: np.ndarray, normals: np.ndarray, camera: np.ndarray) -> np.ndarray:
-    """Hidden point removal widened to the neighbours that face the camera: on a random
-    sample it alone keeps a sparse subset of the visible surface."""
-    visible = hidden_point_removal(points, camera)
-    facing = np.einsum("ij,ij->i", normals, camera - points) > 0
+def widened(points: np.ndarray, visible: np.ndarray, facing: np.ndarray) -> np.ndarray:
+    """Hidden point removal alone keeps a sparse subset of a random sample's visible surface:
+    add the points that face the camera within three sample spacings of a visible one."""
     d, _ = cKDTree(points[visible]).query(points)
     spacing = np.median(cKDTree(points).query(points, 2)[0][:, 1])
     return facing & (d < 3 * spacing) | visible
+
+
+def seen_from(points: np.ndarray, normals: np.ndarray, camera: np.ndarray) -> np.ndarray:
+    """Which points a camera at ``camera`` sees, widened (``widened``) on a random sample."""
+    facing = np.einsum("ij,ij->i", normals, camera - points) > 0
+    return widened(points, hidden_point_removal(points, camera), facing)
 
 
 def whole_and_view(source: Keyframe, target: Keyframe) -> int | None:
