@@ -20,6 +20,9 @@ from conftest import needs
 from service_harness import (POSTGRES_URL, REDIS_URL, ROOT, Service, alive, draft_manifest,
                              free_port, pool_processes, sphere_files, upload, wait_status)
 
+# Short, so the stuck-pool test is quick. 20 s made the postgres+redis stuck-pool case fail in
+# 3 of 4 runs (the stuck worker not stopped within 60 s; not understood); 4 s has failed only
+# on a heavily loaded machine, where a healthy pool's first job took longer to claim.
 START_TIMEOUT_S = 4
 
 
