@@ -54,9 +54,10 @@ class PairData:
     @property
     def estimated_with_cloud(self) -> bool:
         """Trained on estimated matches with a bare cloud (or scan) on either side: the pairs
-        that get coverage matches and, by default, the acceleration term (docs/method.md)."""
-        two_meshes = self.source.from_mesh and self.target.from_mesh
-        return self.estimated and len(self.match_source) > 0 and not two_meshes
+        that get coverage matches and, by default, the acceleration term, and are not landed
+        on (docs/method.md)."""
+        return self.estimated and len(self.match_source) > 0 and \
+            not (self.source.from_mesh and self.target.from_mesh)
 
 
 def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) -> SurfacePool:

@@ -321,7 +321,14 @@ def fit_landing(model: ShapeModel, pairs: list[PairData],
         return spreads[k]
     for pair in pairs:
         rows = landing.subsample(len(pair.match_source), seed=pair.index)
-        if len(rows) == 0:
+        # Estimated matches against a bare cloud or scan are not landed on: a match's target
+        # is then a noisy sample, some are wrong, and the flow, which fits them all at once,
+        # is the better guess. Measured the same hour (13k, a 0→1, 120 s, seed 1): two clouds
+        # carried 1.21× linear interpolation's error with landing and 1.19× without, 5.70
+        # against 5.54 cm at key 1; a template mesh against a cloud 1.69× against 1.42×,
+        # 14.4 against 10.0 cm. Between two meshes they are vertex to vertex and nearly all
+        # right, and landing helps (the pair's source 2.68 cm off at key 1, the flow 5.06).
+        if len(rows) == 0 or pair.estimated_with_cloud:
             continue
         src, tgt = pair.match_source[rows], pair.match_target[rows]
         t0, t1 = float(times[pair.index]), float(times[pair.index + 1])

@@ -11,7 +11,7 @@ from core.config import TrainConfig
 from core.keyframes import Keyframe, Normalisation
 from core.landing import PairLanding, fit_pair, on_mesh
 from core.model import FourDeformNet, ShapeModel, Timeline
-from core.sampling import PairData
+from core.sampling import PairData, surface_pool
 from core.train import fit_landing
 
 SHIFT = np.array([0.2, -0.1, 0.05])
@@ -167,6 +167,24 @@ def test_a_mesh_keyframe_lands_every_vertex_from_a_tenth_of_its_matches():
     assert np.abs(landed - (m.vertices + SHIFT)).max() < 1e-5
     back = advect(model, m.vertices + SHIFT, 2.0, 0.0)
     assert np.abs(back - m.vertices).max() < 1e-5
+
+
+def test_estimated_matches_are_landed_on_between_two_meshes_only():
+    """Against a bare cloud an estimated match's target is a noisy sample and some are wrong:
+    the flow alone carries the points there (docs/method.md, *Landing on estimated matches*)."""
+    net = FourDeformNet(2, TrainConfig())
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    rng = np.random.default_rng(0)
+    rows = np.arange(0, len(m.vertices), 4)
+    t = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+    for target_faces, landed in ((m.faces, True), (None, False)):
+        kfs = [Keyframe(m.vertices, m.faces), Keyframe(m.vertices + SHIFT, target_faces)]
+        model = ShapeModel(net, Timeline(np.array([0.0, 2.0])),
+                           Normalisation(np.zeros(3), 1.0), kfs, TrainConfig())
+        pools = [surface_pool(kf, 200, 8, rng) for kf in kfs]
+        pair = PairData(0, *pools, t(kfs[0].vertices[rows]), t(kfs[1].vertices[rows]),
+                        t(np.ones(len(rows))), estimated=True)
+        assert set(fit_landing(model, [pair], {0})) == ({0} if landed else set())
 
 
 def test_residuals_are_not_extrapolated_beyond_the_reach_of_the_matches():
