@@ -1,6 +1,7 @@
 """Correspondence estimation: rigid alignment and the spectral matcher, on synthetic shapes."""
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from core.correspondence.functional_map import (area_distortion, map_to_function
                                                  nearest_orthogonal, nearest_rows)
 from core.correspondence.mixed import on_vertices
 from core.correspondence.rigid import rigid_alignment
-from core.correspondence.spectral import SpectralOptions
+from core.correspondence.spectral import SpectralOptions, reliable
 from core.correspondence.surface import build_surface
 from core.keyframes import InvalidInput, Keyframe, PairCorrespondence, Sequence
 from service_harness import unmatchable_clouds
@@ -116,6 +117,24 @@ def test_a_mesh_against_a_bare_cloud_is_matched_on_the_mesh_s_own_vertices(mesh_
     assert len(c) > 0.2 * len(match.source_rows)
     assert right.mean() > 0.9, right.mean()
     assert len(match.dense) == len(match.source_rows)
+
+
+def test_a_mesh_against_a_cloud_keeps_the_sample_draw_that_tears_clearly_less():
+    m = _creature(3)
+    moved = _bend(m.vertices, 40)
+    pts = trimesh.sample.sample_surface(trimesh.Trimesh(moved, m.faces, process=False), 2500,
+                                        seed=1)[0]
+    mesh, cloud = Keyframe(m.vertices, m.faces), Keyframe(np.asarray(pts))
+    one = SpectralOptions(embedding_weight=0.0, mesh_draws=1)
+    # Draw k of seed s is the single draw of seed s + 2k.
+    first, second = (spectral_match(mesh, cloud, seed=s, options=one) for s in (0, 2))
+    both = spectral_match(mesh, cloud, seed=0, options=replace(one, mesh_draws=2))
+    assert reliable(first, one) and reliable(second, one)
+    chosen = second if second.tear < 0.6 * first.tear else first
+    assert first.tear != second.tear            # two draws, two maps
+    np.testing.assert_array_equal(both.dense, chosen.dense)
+    np.testing.assert_array_equal(both.correspondence.source, chosen.correspondence.source)
+    assert both.tear == chosen.tear
 
 
 def test_matches_of_samples_put_on_vertices_keep_the_most_confident_per_vertex():

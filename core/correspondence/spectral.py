@@ -64,6 +64,8 @@ class SpectralOptions:
     embedding_weight: float = 1.0
     min_agreement: float = 0.55    # scripts/calibrate_agreement.py: procedural pairs only
     agreement_radius: float = 0.05
+    # A mesh against a cloud: independent draws of the mesh's surface samples (``_mixed``).
+    mesh_draws: int = 2
 
 
 @dataclass
@@ -92,8 +94,7 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     # get one map for one input, whichever of them estimated the normals.
     source, target = _with_normals(source), _with_normals(target)
     if source.is_mesh != target.is_mesh:
-        (s_cloud, s_rows), (t_cloud, t_rows) = as_cloud(source, seed), as_cloud(target, seed + 1)
-        return _on_rows(spectral_match(s_cloud, t_cloud, seed, options), s_rows, t_rows)
+        return _mixed(source, target, seed, options)
     whole = None if source.is_mesh else whole_and_view(source, target)
     if whole is not None:
         seen, rows = as_seen(*((source, target) if whole == 0 else (target, source)))
@@ -157,6 +158,34 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
     return min(chosen, key=lambda c: c[0])[1]
 
 
+def _mixed(source: Keyframe, target: Keyframe, seed: int,
+           options: SpectralOptions) -> SpectralMatch:
+    """A mesh against a cloud, matched as two clouds (``mixed.as_cloud``) for each of
+    ``options.mesh_draws`` draws of the mesh's samples: a later draw replaces the first only
+    if it tears clearly less (the rule that chooses between working sizes, ``_match_pair``),
+    and the pair is trusted only if the gate trusts every draw (otherwise the first draw it
+    refuses is returned, and refused). Letting the trusted draw win instead let a wrong map
+    through that one draw had refused (5k, template against e's cloud, 46.7% right).
+
+    One draw's map depends on where its samples fell: on the 13k-vertex body, template → cloud
+    a 0→1, 84.5% of the kept matches within 5% of the diameter with seed 0 and 97.7 / 97.0%
+    with seeds 1 / 2, whose maps agree on 99.9% of the vertices both keep (a draw's tear
+    shares 0.0040 against 0.0020 / 0.0008); on b one draw in three maps 8% right (tear 0.0048
+    against 0.0023 / 0.0017) while the other two agree on every common vertex. Each draw
+    costs a whole match.
+    """
+    best, refused = None, None
+    for draw in range(max(1, options.mesh_draws)):
+        s = seed + 2 * draw
+        (s_cloud, s_rows), (t_cloud, t_rows) = as_cloud(source, s), as_cloud(target, s + 1)
+        match = _on_rows(spectral_match(s_cloud, t_cloud, s, options), s_rows, t_rows)
+        if refused is None and not reliable(match, options):
+            refused = match
+        if best is None or match.tear < options.tear_margin * best.tear:
+            best = match
+    return best if refused is None else refused
+
+
 def _on_rows(match: SpectralMatch, s_rows: np.ndarray, t_rows: np.ndarray) -> SpectralMatch:
     """A map between stand-ins (a mesh's samples, a cut-down view) put on the keyframes' own
     points: ``s_rows[i]`` is the source point that stand-in i is, ``t_rows`` the same."""
@@ -201,6 +230,15 @@ def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOp
         raise UnreliableMatches(kept, total)
     if match.agreement is not None and match.agreement < options.min_agreement:
         raise UnreliableMatches(kept, total, match.agreement)
+
+
+def reliable(match: SpectralMatch, options: SpectralOptions = SpectralOptions()) -> bool:
+    """Whether ``require_reliable`` lets the match through."""
+    try:
+        require_reliable(match, options)
+    except UnreliableMatches:
+        return False
+    return True
 
 
 @dataclass
