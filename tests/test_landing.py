@@ -171,7 +171,7 @@ def test_a_mesh_keyframe_lands_every_vertex_from_a_tenth_of_its_matches():
 
 def test_estimated_matches_are_landed_on_between_two_meshes_only():
     """Against a bare cloud an estimated match's target is a noisy sample and some are wrong:
-    the flow alone carries the points there (docs/method.md, *Landing on estimated matches*)."""
+    the flow alone carries the points there (docs/method.md, *Inference*)."""
     net = FourDeformNet(2, TrainConfig())
     m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
     rng = np.random.default_rng(0)
