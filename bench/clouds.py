@@ -15,7 +15,8 @@ at t), beside linear interpolation of the same points' true positions at the two
 advected mesh (``kind=advected``, the default where the pair has matches: the nearest key's
 surface from φ carried by V) as the implicit one; SAσ over the keys and the in-betweens; and
 cloud 0 carried to the second key against its true positions there, with landing (what the
-service serves) and by the flow alone, and the share of cloud 0's neighbouring points the flow
+service serves) and by the flow alone (the same figure where the matches were estimated: those
+against a cloud are not landed on), and the share of cloud 0's neighbouring points the flow
 alone tears apart on the way (``metrics.torn_share``). Units are metres; the seconds include
 the estimation.
 ``--inputs scan`` gives the keys as their single-view depth scans instead (``f_scans``, about
