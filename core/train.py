@@ -258,8 +258,7 @@ class Trainer:
         unmatched = [m.pair for m in d.matches if m.count == 0]
         model = ShapeModel(self.net, d.timeline, d.normalisation, d.keyframes, self.cfg,
                            unmatched_pairs=unmatched)
-        estimated = {m.pair for m in d.matches if m.origin == "estimated"}
-        model.landing = fit_landing(model, d.pairs, estimated)
+        model.landing = fit_landing(model, d.pairs)
         return model
 
     def checkpoint(self) -> bytes:
@@ -307,10 +306,9 @@ def train(sequence: Sequence, cfg: TrainConfig | None = None,
     return trainer.run(on_progress, on_checkpoint)
 
 
-def fit_landing(model: ShapeModel, pairs: list[PairData],
-                estimated: set[int] = frozenset()) -> dict[int, PairLanding]:
+def fit_landing(model: ShapeModel, pairs: list[PairData]) -> dict[int, PairLanding]:
     """Where the trained flow leaves each pair's matches: the residuals ``landing`` needs
-    (``estimated``: the pairs whose matches the service estimated, see ``fit_pair``)."""
+    (a pair whose matches the service estimated gets ``fit_pair``'s outlier filter)."""
     out = {}
     times = model.timeline.times
     spreads: dict[int, landing.SurfaceSpread | None] = {}
@@ -338,7 +336,7 @@ def fit_landing(model: ShapeModel, pairs: list[PairData],
                                            tgt.numpy().astype(np.float64),
                                            carried.numpy().astype(np.float64),
                                            returned.numpy().astype(np.float64),
-                                           estimated=pair.index in estimated,
+                                           estimated=pair.estimated,
                                            source_mesh=spread(pair.index),
                                            target_mesh=spread(pair.index + 1))
     return out

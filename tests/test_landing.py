@@ -184,7 +184,7 @@ def test_estimated_matches_are_landed_on_between_two_meshes_only():
         pools = [surface_pool(kf, 200, 8, rng) for kf in kfs]
         pair = PairData(0, *pools, t(kfs[0].vertices[rows]), t(kfs[1].vertices[rows]),
                         t(np.ones(len(rows))), estimated=True)
-        assert set(fit_landing(model, [pair], {0})) == ({0} if landed else set())
+        assert set(fit_landing(model, [pair])) == ({0} if landed else set())
 
 
 def test_residuals_are_not_extrapolated_beyond_the_reach_of_the_matches():
