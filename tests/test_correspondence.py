@@ -12,7 +12,7 @@ from core.correspondence import (UnreliableMatches, estimate_correspondence, mat
                                  resolve_correspondences, rigid_correspondence, spectral_match)
 from core.correspondence.functional_map import (area_distortion, map_to_functional,
                                                  nearest_orthogonal, nearest_rows)
-from core.correspondence.mixed import on_vertices
+from core.correspondence.mixed import as_cloud, on_vertices
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.spectral import SpectralOptions, reliable
 from core.correspondence.surface import build_surface
@@ -135,6 +135,24 @@ def test_a_mesh_against_a_cloud_keeps_the_sample_draw_that_tears_clearly_less():
     np.testing.assert_array_equal(both.dense, chosen.dense)
     np.testing.assert_array_equal(both.correspondence.source, chosen.correspondence.source)
     assert both.tear == chosen.tear
+
+
+def test_a_mesh_against_a_cloud_whose_first_draw_is_refused_is_refused_without_a_second(
+        monkeypatch):
+    import core.correspondence.spectral as spectral
+
+    m = _creature(3)
+    pts = trimesh.sample.sample_surface(trimesh.Trimesh(_bend(m.vertices, 40), m.faces,
+                                                        process=False), 2500, seed=1)[0]
+    mesh, cloud = Keyframe(m.vertices, m.faces), Keyframe(np.asarray(pts))
+    strict = SpectralOptions(embedding_weight=0.0, mesh_draws=1, min_kept_share=1.0)
+    single = spectral_match(mesh, cloud, seed=0, options=strict)
+    drawn = []
+    monkeypatch.setattr(spectral, "as_cloud",
+                        lambda kf, seed: drawn.append(seed) or as_cloud(kf, seed))
+    both = spectral_match(mesh, cloud, seed=0, options=replace(strict, mesh_draws=2))
+    assert not reliable(both, strict) and drawn == [0, 1]
+    np.testing.assert_array_equal(both.dense, single.dense)
 
 
 def test_matches_of_samples_put_on_vertices_keep_the_most_confident_per_vertex():

@@ -174,16 +174,16 @@ def _mixed(source: Keyframe, target: Keyframe, seed: int,
     against 0.0023 / 0.0017) while the other two agree on every common vertex. Each draw
     costs a whole match.
     """
-    best, refused = None, None
+    best = None
     for draw in range(max(1, options.mesh_draws)):
         s = seed + 2 * draw
         (s_cloud, s_rows), (t_cloud, t_rows) = as_cloud(source, s), as_cloud(target, s + 1)
         match = _on_rows(spectral_match(s_cloud, t_cloud, s, options), s_rows, t_rows)
-        if refused is None and not reliable(match, options):
-            refused = match
+        if not reliable(match, options):
+            return match  # the pair is refused whatever later draws give: not drawn
         if best is None or match.tear < options.tear_margin * best.tear:
             best = match
-    return best if refused is None else refused
+    return best
 
 
 def _on_rows(match: SpectralMatch, s_rows: np.ndarray, t_rows: np.ndarray) -> SpectralMatch:
