@@ -35,8 +35,8 @@ import potpourri3d as pp3d
 import trimesh
 
 from core.correspondence.canonical import canonical_match
-from core.correspondence.spectral import require_reliable, spectral_match
-from core.keyframes import InvalidInput, Keyframe
+from core.correspondence.spectral import reliable, spectral_match
+from core.keyframes import Keyframe
 
 PAIRS = {  # name: (folder, source file, target file)
     "a01": ("a_motion", "key_00", "key_01"),
@@ -157,11 +157,8 @@ def run_case(case: Case, n_points: int, seed: int, matcher: str = "spectral") ->
         # What estimate_correspondence does for inputs of this size, kept apart so that the
         # dense map can be scored even where the estimate is refused.
         dense = spectral_match(case.source, case.target, seed=seed)
-        try:
-            require_reliable(dense)
-            corr = dense.correspondence
-        except InvalidInput:
-            corr = None  # refused as unreliable: scored on the dense map only
+        # Refused as unreliable: scored on the dense map only.
+        corr = dense.correspondence if reliable(dense) else None
     seconds = time.perf_counter() - t0
     mesh = trimesh.Trimesh(case.gt_vertices, case.gt_faces, process=False)
     solver = pp3d.MeshHeatMethodDistanceSolver(case.gt_vertices, case.gt_faces)
