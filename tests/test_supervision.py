@@ -20,10 +20,9 @@ from conftest import needs
 from service_harness import (POSTGRES_URL, REDIS_URL, ROOT, Service, alive, draft_manifest,
                              free_port, pool_processes, sphere_files, upload, wait_status)
 
-# Short, so the stuck-pool test is quick. 20 s made the postgres+redis stuck-pool case fail in
-# 3 of 4 runs (the stuck worker not stopped within 60 s; not understood); 4 s has failed only
-# on a heavily loaded machine, where a healthy pool's first job took longer to claim.
-START_TIMEOUT_S = 4
+# Short, so the stuck-pool test is quick, yet longer than a pool process's set-up on an idle
+# machine (about 2 s: it imports torch), which the restarted worker's first job waits for.
+START_TIMEOUT_S = 8
 
 
 @pytest.fixture(scope="module", params=["embedded", "postgres+redis"])
@@ -52,19 +51,41 @@ def _wait_ready(client: httpx.Client, timeout: float = 60) -> dict:
     raise AssertionError(f"never ready: {r.json()}")
 
 
+def _has_imported_torch(pid: int) -> bool:
+    """Whether a pool process is past its set-up (``worker_process_init`` imports torch)."""
+    try:
+        return b"libtorch" in Path(f"/proc/{pid}/maps").read_bytes()
+    except OSError:
+        return False
+
+
 def _idle_pool_process(worker_pid: int, timeout: float = 60) -> int:
-    """The one pool process, once the same one has waited for work for two seconds (a child
-    that ran the last job is replaced after it: one task per child)."""
+    """The one pool process, once it is set up and the same one has waited for work for two
+    seconds (a child that ran the last job is replaced after it: one task per child).
+
+    Set up matters: a child stopped before it told Celery it was up is not handed the job, and
+    used to be killed and replaced by Celery itself (see the slow-start test below)."""
     deadline = time.time() + timeout
     candidate, since = None, time.time()
     while time.time() < deadline:
         pool = pool_processes(worker_pid)
-        if len(pool) != 1 or pool[0] != candidate:
+        if len(pool) != 1 or pool[0] != candidate or not _has_imported_torch(candidate):
             candidate, since = (pool[0] if len(pool) == 1 else None), time.time()
         elif time.time() - since > 2:
             return candidate
         time.sleep(0.2)
     raise AssertionError(f"no single pool process: {pool_processes(worker_pid)}")
+
+
+def _next_pool_process(worker_pid: int, after: int, timeout: float = 120) -> int:
+    """The pool process forked to replace ``after``, caught as soon as it is forked."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        pool = [p for p in pool_processes(worker_pid) if p != after]
+        if pool:
+            return pool[0]
+        time.sleep(0.005)
+    raise AssertionError(f"pool process {after} was not replaced")
 
 
 def test_the_reaper_is_a_process_of_its_own_and_not_a_thread_of_the_worker(service):
@@ -113,6 +134,33 @@ def test_threads_started_after_lowering_the_priority_take_it():
     threads, nice = out.stdout.split(maxsplit=1)
     expected = max(os.getpriority(os.PRIO_PROCESS, 0), 7)  # never raised back: needs privileges
     assert int(threads) >= 2 and nice.strip() == f"[{expected}]"
+
+
+def test_a_pool_process_slow_to_set_up_is_given_time_and_then_trains(service):
+    # On a loaded machine a pool process, which imports torch at the training's lower
+    # priority, took 24 s to come up; Celery's own limit (4 s on Redis) killed each one
+    # before it did, so no job ever started. Held stopped for 6 s here, it must survive.
+    with service.client() as c:
+        _wait_ready(c)
+        first = _idle_pool_process(service.worker.pid)
+        done = upload(c, sphere_files(), draft_manifest(2)).json()["id"]
+        # Its replacement (one task per child): the child Celery forked at start-up was not
+        # timed when held stopped so (measured), its replacements are.
+        child = _next_pool_process(service.worker.pid, after=first)
+        os.kill(child, signal.SIGSTOP)
+        try:
+            assert not _has_imported_torch(child), "caught the pool process after its set-up"
+            time.sleep(6)
+        finally:
+            with contextlib.suppress(ProcessLookupError):  # Celery killed it: asserted below
+                os.kill(child, signal.SIGCONT)
+        assert wait_status(c, done, {"ready", "failed"})["status"] == "ready"
+    assert _idle_pool_process(service.worker.pid) == child, "the slow pool process was replaced"
+    with service.client() as c:
+        sid = upload(c, sphere_files(), draft_manifest(2)).json()["id"]
+        body = wait_status(c, sid, {"ready", "failed"}, timeout=120)
+    assert body["status"] == "ready", body
+    assert body["attempts"] == 1
 
 
 def test_a_worker_whose_pool_never_starts_its_job_is_stopped_and_the_job_survives(service):

@@ -49,6 +49,7 @@ celery.conf.update(
     task_reject_on_worker_lost=True,
     worker_prefetch_multiplier=1,
     worker_max_tasks_per_child=1,
+    worker_proc_alive_timeout=settings.pool_start_timeout_s,
     task_default_queue=TRAIN_QUEUE,
     task_queues=[Queue(TRAIN_QUEUE)],
     task_time_limit=settings.train_time_limit_s + 60,
