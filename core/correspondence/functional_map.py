@@ -11,9 +11,9 @@ import numpy as np
 
 from .surface import Surface
 
-# Rows of queries compared at once in ``nearest_rows``: 1024 × 6,000 target rows in single
-# precision is 25 MB (53 MB at 13k), and a temporary of the same size.
-_BLOCK = 1024
+# Rows of queries compared at once in ``nearest_rows``: 256 × 6,000 target rows in single
+# precision is 6 MB, which stays in cache (1,024 rows took 1.6–2.5× as long at 6,000 points).
+_BLOCK = 256
 
 
 def point_map(src: Surface, tgt: Surface, c: np.ndarray,
@@ -35,14 +35,18 @@ def nearest_rows(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
     # its digits go to the differences between rows, not to an offset they share (the constant
     # eigenfunction is one): uncentred, pair a fell from 99.8% to 97.0% of the dense map within
     # 5%; centred, it is back at 99.8% (3,514 matches kept against 3,519 in double precision).
+    # The nearest row maximises q·p − ‖p‖²/2 (‖q‖² is the same along a row); a column of ones
+    # beside the queries and a row of −‖p‖²/2 below the points put that in the one product,
+    # with no pass of its own over the block (0.5–0.6× the time at 6,000 points).
     centre = points.mean(axis=0)
     points_t = np.ascontiguousarray((points - centre).T, np.float32)
-    half_sq = 0.5 * np.einsum("ij,ij->j", points_t, points_t)
+    points_t = np.vstack([points_t, -0.5 * np.einsum("ij,ij->j", points_t, points_t)[None]])
     out = np.empty(len(queries), np.int64)
+    block = np.ones((_BLOCK, points_t.shape[0]), np.float32)
     for start in range(0, len(queries), _BLOCK):
-        q = np.asarray(queries[start:start + _BLOCK] - centre, np.float32)
-        # ‖q‖² is the same along a row, so it does not change the argmin.
-        out[start:start + _BLOCK] = np.argmin(half_sq - q @ points_t, axis=1)
+        q = queries[start:start + _BLOCK]
+        block[:len(q), :-1] = q - centre
+        out[start:start + len(q)] = np.argmax(block[:len(q)] @ points_t, axis=1)
     return out
 
 
