@@ -5,6 +5,7 @@
                                    [--inputs mesh,pc,scan,mesh-pc,mesh-scan,pc-scan]
                                    [--points 400]
                                    [--matcher spectral|canonical]
+                                   [--seed 0] [--data-seed N]
 
 For every pair and input kind it runs the spectral matcher behind
 ``core.correspondence.estimate_correspondence`` (with its reliability gate) and prints a
@@ -198,7 +199,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--inputs", default="mesh,pc,scan",
                     help=f"input kinds, from {', '.join(KINDS)}")
     ap.add_argument("--points", type=int, default=400, help="points scored per case")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="the matcher's seed (and, unless "
+                    "--data-seed is given, the draw of b, c and e's 10k-point clouds)")
+    ap.add_argument("--data-seed", type=int, default=None,
+                    help="draw b, c and e's clouds with this seed instead, so that the "
+                         "matcher's seed can change alone (a's clouds are the shipped ones)")
     ap.add_argument("--matcher", choices=("spectral", "canonical"), default="spectral",
                     help="canonical: the experimental learned embedding (core.correspondence."
                          "canonical), which has no refusal gate")
@@ -209,7 +214,8 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for kind in args.inputs.split(","):
         for pair in args.cases.split(","):
-            case = load_case(args.data, pair, kind, args.seed)
+            data_seed = args.seed if args.data_seed is None else args.data_seed
+            case = load_case(args.data, pair, kind, data_seed)
             if case is None:
                 continue
             r = run_case(case, args.points, args.seed, args.matcher)

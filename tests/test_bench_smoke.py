@@ -44,7 +44,7 @@ def test_load_benchmark_serves_every_frame_while_a_job_trains(capsys):
 
 def test_correspondence_benchmark_runs(shared_data, capsys):
     correspondence.main(["--data", str(shared_data / "human-5k"), "--cases", "a01",
-                         "--inputs", "mesh", "--points", "20"])
+                         "--inputs", "mesh", "--points", "20", "--seed", "1", "--data-seed", "0"])
     assert "| a01 | mesh |" in capsys.readouterr().out
 
 
