@@ -144,8 +144,8 @@ def test_a_pool_process_slow_to_set_up_is_given_time_and_then_trains(service):
         _wait_ready(c)
         first = _idle_pool_process(service.worker.pid)
         done = upload(c, sphere_files(), draft_manifest(2)).json()["id"]
-        # Its replacement (one task per child): the child Celery forked at start-up was not
-        # timed when held stopped so (measured), its replacements are.
+        # Its replacement (one task per child): Celery times the set-up of the children it
+        # forks to replace others, not of the one it forked at start-up (measured).
         child = _next_pool_process(service.worker.pid, after=first)
         os.kill(child, signal.SIGSTOP)
         try:
