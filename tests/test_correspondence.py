@@ -10,12 +10,13 @@ from scipy.spatial import cKDTree
 
 from core.correspondence import (UnreliableMatches, estimate_correspondence, match_summary,
                                  resolve_correspondences, rigid_correspondence, spectral_match)
+from core.correspondence import spectral
 from core.correspondence.functional_map import (area_distortion, map_to_functional,
-                                                 nearest_orthogonal, nearest_rows)
+                                                 nearest_orthogonal, nearest_rows, point_map)
 from core.correspondence.mixed import as_cloud, on_vertices
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.spectral import SpectralOptions, reliable
-from core.correspondence.surface import build_surface
+from core.correspondence.surface import Surface, build_surface
 from core.keyframes import InvalidInput, Keyframe, PairCorrespondence, Sequence
 from service_harness import unmatchable_clouds
 
@@ -215,6 +216,49 @@ def test_nearest_rows_agrees_with_a_k_d_tree_in_high_dimension():
     d_truth = np.linalg.norm(points[truth] - queries, axis=1)
     assert np.mean(found == truth) > 0.99
     np.testing.assert_allclose(d_found, d_truth, rtol=1e-3)
+
+
+def test_normals_beside_the_spectral_rows_tell_apart_points_those_rows_cannot():
+    # Points 0 and 1 share a spectral row, as a limb's front and back can under a map that
+    # turns the limb about its axis; their normals differ, and the target has them swapped.
+    rows = np.array([[1.0, 0.5], [1.0, 0.5], [1.0, -0.5]])
+    normals = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
+
+    def surface(n: np.ndarray) -> Surface:
+        return Surface(np.zeros((3, 3)), n, np.full(3, 1 / 3), np.zeros(2), rows,
+                       np.zeros((3, 1), np.int64), 1.0)
+
+    src, tgt = surface(normals), surface(normals[[1, 0, 2]])
+    alone = point_map(src, tgt, np.eye(2))
+    assert alone[0] == alone[1]  # the spectral rows alone send both to one point
+    beside = point_map(src, tgt, np.eye(2), extra=(0.3 * src.normals, 0.3 * tgt.normals))
+    assert beside.tolist() == [1, 0, 2]
+
+
+def test_a_cloud_pair_is_matched_again_with_normals_turned_by_its_first_map(monkeypatch):
+    m = _creature()
+    turn_truth = _rot([0, 0, 1], 20)
+    src = Keyframe(m.vertices, None)
+    tgt = Keyframe(_bend(m.vertices, 10) @ turn_truth.T + [0.2, 0, 0], None)
+    turns = []
+    match_at = spectral._match_at
+
+    def recording(prep, options, embedded=None, turn=None):
+        turns.append(turn)
+        return match_at(prep, options, embedded, turn)
+
+    monkeypatch.setattr(spectral, "_match_at", recording)
+    match = spectral_match(src, tgt)
+    second = [t for t in turns if t is not None]
+    assert second and len(second) == len(turns) // 2  # every candidate, matched again
+    # The first map's matches imply the turn between the keyframes (the bend adds a little).
+    assert np.degrees(np.arccos((np.trace(second[0] @ turn_truth.T) - 1) / 2)) < 10
+    diameter = float(np.linalg.norm(m.extents))
+    assert np.mean(_correct(m.vertices, match.correspondence, diameter)) > 0.95
+    # Two meshes are matched once: their basis needs no help.
+    turns.clear()
+    spectral_match(Keyframe(m.vertices, m.faces), Keyframe(tgt.vertices, m.faces))
+    assert turns and all(t is None for t in turns)
 
 
 def test_point_clouds_get_a_connected_basis_and_outward_normals():

@@ -16,12 +16,20 @@ from .surface import Surface
 _BLOCK = 256
 
 
-def point_map(src: Surface, tgt: Surface, c: np.ndarray,
-              src_rows: np.ndarray | None = None) -> np.ndarray:
-    """Nearest neighbour of each row of Φ_s C among the rows of Φ_t (target indices)."""
+def point_map(src: Surface, tgt: Surface, c: np.ndarray, src_rows: np.ndarray | None = None,
+              extra: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Nearest neighbour of each row of Φ_s C among the rows of Φ_t (target indices).
+
+    ``extra``: features of every source and every target point, compared beside the
+    spectral rows once those are scaled to unit RMS."""
     ks, kt = c.shape
     emb_s = src.evecs[:, :ks] @ c if src_rows is None else src.evecs[src_rows, :ks] @ c
-    return nearest_rows(emb_s, tgt.evecs[:, :kt])
+    emb_t = tgt.evecs[:, :kt]
+    if extra is not None:
+        scale = np.sqrt(np.mean(np.sum(emb_t ** 2, axis=1)))
+        e_src = extra[0] if src_rows is None else extra[0][src_rows]
+        emb_s, emb_t = np.hstack([emb_s / scale, e_src]), np.hstack([emb_t / scale, extra[1]])
+    return nearest_rows(emb_s, emb_t)
 
 
 def nearest_rows(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -82,15 +90,18 @@ def nearest_orthogonal(c: np.ndarray) -> np.ndarray:
 
 
 def zoomout(src: Surface, tgt: Surface, c: np.ndarray, k_final: int, step: int = 5,
-            src_rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+            src_rows: np.ndarray | None = None,
+            extra: tuple[np.ndarray, np.ndarray] | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
     """Spectral upsampling (Melzi et al. 2019): alternate point map and larger functional map.
 
-    Returns the last functional map and the point map of ``src_rows`` (all points by default).
+    Returns the last functional map and the point map of ``src_rows`` (all points by default);
+    ``extra`` features join every point map's search (``point_map``).
     """
     k = c.shape[0]
-    p = point_map(src, tgt, c, src_rows)
+    p = point_map(src, tgt, c, src_rows, extra)
     while k < k_final:
         k = min(k + step, k_final)
         c = map_to_functional(src, tgt, p, k, src_rows)
-        p = point_map(src, tgt, c, src_rows)
+        p = point_map(src, tgt, c, src_rows, extra)
     return c, p

@@ -92,7 +92,7 @@ def _icp(a: np.ndarray, b: np.ndarray, tree_b: cKDTree, rot: np.ndarray,
         moved = a @ r.T + t
         d, j = tree_b.query(moved)
         inlier = d <= np.quantile(d, 0.9)  # trimmed: partial overlap and extra objects
-        r, t = _kabsch(a[inlier], b[j[inlier]])
+        r, t = kabsch(a[inlier], b[j[inlier]])
         new_err = float(np.mean(d[inlier] ** 2))
         if abs(err - new_err) < 1e-10 * max(new_err, 1e-12):
             err = new_err
@@ -101,7 +101,8 @@ def _icp(a: np.ndarray, b: np.ndarray, tree_b: cKDTree, rot: np.ndarray,
     return r, t, err
 
 
-def _kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Proper rotation r and translation t that best map points a onto b (least squares)."""
     ca, cb = a.mean(0), b.mean(0)
     h = (a - ca).T @ (b - cb)
     u, _, vt = np.linalg.svd(h)

@@ -40,7 +40,7 @@ from .functional_map import (area_distortion, map_to_functional, nearest_orthogo
                              nearest_rows, zoomout)
 from .mixed import as_cloud, on_vertices
 from .orientation import coarse_orientation, local_orientation
-from .rigid import rigid_alignment
+from .rigid import kabsch, rigid_alignment
 from .surface import NEIGHBOURS, Surface, build_surface
 from .views import as_seen, whole_and_view
 
@@ -66,6 +66,9 @@ class SpectralOptions:
     agreement_radius: float = 0.05
     # A mesh against a cloud: independent draws of the mesh's surface samples (``_mixed``).
     mesh_draws: int = 2
+    # Pairs that are not two meshes are matched again with normals beside the spectral rows
+    # of the final ZoomOut, at this weight against rows of unit RMS (0: once only).
+    normal_weight: float = 0.3
 
 
 @dataclass
@@ -142,20 +145,34 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
         # clouds of b, seed 1, the wrong map 0.2% right).
         embeddings = [(f.embed(src_pts, seed), f.embed(tgt_pts, seed + 100, target=True))
                       for f in pair_frames(src_pts, tgt_pts, seed)]
-    chosen = []
-    for embedded in embeddings:
-        best, distortion = None, []
-        for size in sizes:
-            match = _match_at(prepared[size], options, embedded)
-            distortion.append(match.area_distortion)
-            tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
-            # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
-            if best is None or tear < options.tear_margin * best[1]:
-                best = (match, tear)
-        best[0].tear = best[1]
-        # Frames are compared size for size (a basis of fewer points fits a map less well).
-        chosen.append((float(np.mean(distortion)), best[0]))
-    return min(chosen, key=lambda c: c[0])[1]
+    def best_map(turn: np.ndarray | None) -> SpectralMatch:
+        chosen = []
+        for embedded in embeddings:
+            best, distortion = None, []
+            for size in sizes:
+                match = _match_at(prepared[size], options, embedded, turn)
+                distortion.append(match.area_distortion)
+                tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
+                # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
+                if best is None or tear < options.tear_margin * best[1]:
+                    best = (match, tear)
+            best[0].tear = best[1]
+            # Frames are compared size for size (a basis of fewer points fits a map less well).
+            chosen.append((float(np.mean(distortion)), best[0]))
+        return min(chosen, key=lambda c: c[0])[1]
+
+    first = best_map(None)
+    if embeddings[0] is None or options.normal_weight <= 0 or len(first.correspondence) < 4:
+        return first
+    # A limb is nearly a cylinder: a map may turn it about its axis, its front onto the
+    # other's back, and every local test still passes (the legs of the 13k clouds of a 0→1:
+    # 97% of their wrong points on the right leg, 12 cm off, sideways). Normals tell front
+    # from back once turned into the target's frame by the rotation the first map's own
+    # matches imply; the rigid alignment's rotation can be the wrong one (b's, turned 180°,
+    # sent its map wrong with the gate trusting it: docs/method.md).
+    c = first.correspondence
+    turn, _ = kabsch(src_pts[c.source], tgt_pts[c.target])
+    return best_map(turn)
 
 
 def _mixed(source: Keyframe, target: Keyframe, seed: int,
@@ -270,9 +287,11 @@ def _prepare(source: Keyframe, target: Keyframe, seed: int, options: SpectralOpt
 
 
 def _match_at(prep: _Prepared, options: SpectralOptions,
-              embedded: tuple[np.ndarray, np.ndarray] | None = None) -> SpectralMatch:
+              embedded: tuple[np.ndarray, np.ndarray] | None = None,
+              turn: np.ndarray | None = None) -> SpectralMatch:
     """The map at one working size; ``embedded``: both keyframes' canonical positions, per
-    input point (pairs that are not two meshes)."""
+    input point (pairs that are not two meshes); ``turn``: a rotation of the source into the
+    target's frame, under which the final ZoomOut also compares normals."""
     s_rows, t_rows, src, tgt, screen = prep.s_rows, prep.t_rows, prep.src, prep.tgt, prep.screen
     wks_src, wks_tgt, moved = prep.wks_src, prep.wks_tgt, prep.moved
     d_src, d_tgt, e_src, e_tgt = wks_src, wks_tgt, None, None
@@ -297,7 +316,9 @@ def _match_at(prep: _Prepared, options: SpectralOptions,
         if best is None or score > best[0]:
             best = (score, c0)
     handedness, c0 = best
-    c, p = zoomout(src, tgt, c0, options.n_eigen)
+    normals = None if turn is None else (options.normal_weight * src.normals @ turn.T,
+                                         options.normal_weight * tgt.normals)
+    c, p = zoomout(src, tgt, c0, options.n_eigen, extra=normals)
     # The reverse map, for the cycle test, starts from the transpose (C is near-orthogonal).
     _, q = zoomout(tgt, src, c[:24, :24].T.copy(), options.n_eigen)
 
