@@ -123,6 +123,10 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
     pair (seen on the 13k-vertex body with an earlier first map: 99% right when matched at
     4,000 points, 79% at 6,000, tear shares 0.0013 and 0.0027), so each size is tried, and a
     later one replaces the first only if it tears clearly less.
+
+    A pair with a cloud is then matched again, every candidate with normals beside the
+    spectral rows of its final ZoomOut (``SpectralOptions.normal_weight``), and that map is
+    the one returned.
     """
     n = max(len(source.vertices), len(target.vertices))
     sizes = list(dict.fromkeys(min(size, n) for size in options.sizes))
