@@ -140,8 +140,6 @@ def test_a_mesh_against_a_cloud_keeps_the_sample_draw_that_tears_clearly_less():
 
 def test_a_mesh_against_a_cloud_whose_first_draw_is_refused_is_refused_without_a_second(
         monkeypatch):
-    import core.correspondence.spectral as spectral
-
     m = _creature(3)
     pts = trimesh.sample.sample_surface(trimesh.Trimesh(_bend(m.vertices, 40), m.faces,
                                                         process=False), 2500, seed=1)[0]
