@@ -238,17 +238,23 @@ def test_a_cloud_pair_is_matched_again_with_normals_turned_by_its_first_map(monk
     turn_truth = _rot([0, 0, 1], 20)
     src = Keyframe(m.vertices, None)
     tgt = Keyframe(_bend(m.vertices, 10) @ turn_truth.T + [0.2, 0, 0], None)
-    turns = []
-    match_at = spectral._match_at
+    turns, starts = [], []
+    finish, start = spectral._finish, spectral._start
 
-    def recording(prep, options, embedded=None, turn=None):
+    def finishing(prep, options, begun, turn):
         turns.append(turn)
-        return match_at(prep, options, embedded, turn)
+        return finish(prep, options, begun, turn)
 
-    monkeypatch.setattr(spectral, "_match_at", recording)
+    def starting(prep, options, embedded):
+        starts.append(prep)
+        return start(prep, options, embedded)
+
+    monkeypatch.setattr(spectral, "_finish", finishing)
+    monkeypatch.setattr(spectral, "_start", starting)
     match = spectral_match(src, tgt)
     second = [t for t in turns if t is not None]
     assert second and len(second) == len(turns) // 2  # every candidate, matched again
+    assert len(starts) == len(second)  # ... from the start its first map had
     # The first map's matches imply the turn between the keyframes (the bend adds a little).
     assert np.degrees(np.arccos((np.trace(second[0] @ turn_truth.T) - 1) / 2)) < 10
     diameter = float(np.linalg.norm(m.extents))

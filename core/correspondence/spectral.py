@@ -149,12 +149,18 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
         # clouds of b, seed 1, the wrong map 0.2% right).
         embeddings = [(f.embed(src_pts, seed), f.embed(tgt_pts, seed + 100, target=True))
                       for f in pair_frames(src_pts, tgt_pts, seed)]
+    # The start of a map (descriptors, screened first maps, handedness) does not depend on
+    # the normals the second mapping adds, so both mappings share it.
+    starts: dict[tuple[int, int], _Start] = {}
+
     def best_map(turn: np.ndarray | None) -> SpectralMatch:
         chosen = []
-        for embedded in embeddings:
+        for frame, embedded in enumerate(embeddings):
             best, distortion = None, []
             for size in sizes:
-                match = _match_at(prepared[size], options, embedded, turn)
+                if (frame, size) not in starts:
+                    starts[frame, size] = _start(prepared[size], options, embedded)
+                match = _finish(prepared[size], options, starts[frame, size], turn)
                 distortion.append(match.area_distortion)
                 tear = _tear(match, src_pts, tgt_pts, neighbours, diameter)
                 # Tear shares of sound maps differ by noise (±40% measured); a swap doubles it.
@@ -290,20 +296,38 @@ def _prepare(source: Keyframe, target: Keyframe, seed: int, options: SpectralOpt
                      wave_kernel_signature(tgt.evals, tgt.evecs), src.points @ r.T + t, screen)
 
 
+@dataclass
+class _Start:
+    """Where a map at one working size starts: the descriptors it compares, the embedding's
+    rows, and the functional map of the best-oriented screened candidate."""
+
+    d_src: np.ndarray
+    d_tgt: np.ndarray
+    e_src: np.ndarray | None
+    e_tgt: np.ndarray | None
+    handedness: float
+    c0: np.ndarray
+
+
 def _match_at(prep: _Prepared, options: SpectralOptions,
               embedded: tuple[np.ndarray, np.ndarray] | None = None,
               turn: np.ndarray | None = None) -> SpectralMatch:
     """The map at one working size; ``embedded``: both keyframes' canonical positions, per
     input point (pairs that are not two meshes); ``turn``: a rotation of the source into the
     target's frame, under which the final ZoomOut also compares normals."""
-    s_rows, t_rows, src, tgt, screen = prep.s_rows, prep.t_rows, prep.src, prep.tgt, prep.screen
-    wks_src, wks_tgt, moved = prep.wks_src, prep.wks_tgt, prep.moved
+    return _finish(prep, options, _start(prep, options, embedded), turn)
+
+
+def _start(prep: _Prepared, options: SpectralOptions,
+           embedded: tuple[np.ndarray, np.ndarray] | None) -> _Start:
+    src, tgt, screen = prep.src, prep.tgt, prep.screen
+    wks_src, wks_tgt = prep.wks_src, prep.wks_tgt
     d_src, d_tgt, e_src, e_tgt = wks_src, wks_tgt, None, None
     if embedded is not None:
-        e_src, e_tgt = embedded[0][s_rows], embedded[1][t_rows]
+        e_src, e_tgt = embedded[0][prep.s_rows], embedded[1][prep.t_rows]
         d_src = _with_embedding(wks_src, e_src, options.embedding_weight)
         d_tgt = _with_embedding(wks_tgt, e_tgt, options.embedding_weight)
-    first_maps = [_descriptor_map(src, tgt, d_src, d_tgt, moved, w)
+    first_maps = [_descriptor_map(src, tgt, d_src, d_tgt, prep.moved, w)
                   for w in (0.0, options.extrinsic_weight)]
 
     # The symmetry test needs symmetric descriptors: the WKS alone, not the embedding.
@@ -319,7 +343,14 @@ def _match_at(prep: _Prepared, options: SpectralOptions,
         score = coarse_orientation(src, tgt, p_screen, screen)
         if best is None or score > best[0]:
             best = (score, c0)
-    handedness, c0 = best
+    return _Start(d_src, d_tgt, e_src, e_tgt, *best)
+
+
+def _finish(prep: _Prepared, options: SpectralOptions, start: _Start,
+            turn: np.ndarray | None) -> SpectralMatch:
+    s_rows, t_rows, src, tgt = prep.s_rows, prep.t_rows, prep.src, prep.tgt
+    d_src, d_tgt, e_src, e_tgt = start.d_src, start.d_tgt, start.e_src, start.e_tgt
+    handedness, c0 = start.handedness, start.c0
     normals = None if turn is None else (options.normal_weight * src.normals @ turn.T,
                                          options.normal_weight * tgt.normals)
     c, p = zoomout(src, tgt, c0, options.n_eigen, extra=normals)
