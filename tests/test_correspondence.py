@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from core.correspondence import (UnreliableMatches, estimate_correspondence, match_summary,
                                  resolve_correspondences, rigid_correspondence, spectral_match)
-from core.correspondence import spectral
+from core.correspondence import figures, spectral
 from core.correspondence.functional_map import (area_distortion, map_to_functional,
                                                  nearest_orthogonal, nearest_rows, point_map)
 from core.correspondence.mixed import as_cloud, on_vertices
@@ -263,6 +263,34 @@ def test_a_cloud_pair_is_matched_again_with_normals_turned_by_its_first_map(monk
     turns.clear()
     spectral_match(Keyframe(m.vertices, m.faces), Keyframe(tgt.vertices, m.faces))
     assert turns and all(t is None for t in turns)
+
+
+def test_the_second_mapping_checks_its_cycle_with_the_same_normals(monkeypatch):
+    # Two poses of a procedural figure, independent samples: the normals mend the forward
+    # map where a limb's spectral rows alone leave its front and back unsure, and a reverse
+    # map without them would undo that and fail the points they mended in the cycle test.
+    rng = np.random.default_rng(2)
+    fig = figures.random_figure(rng)
+    a, b = (figures.sample_surface(fig, figures.random_pose(rng, 1.0), 3000, rng)
+            for _ in range(2))
+    src, tgt = Keyframe(a.points, None), Keyframe(b.points, None)
+    with_normals = spectral_match(src, tgt)
+    zoomout, guided = spectral.zoomout, {}
+
+    def reverse_without_normals(s, t, c, k, step=5, src_rows=None, extra=None):
+        if extra is not None and guided.get("target") is s:
+            extra = None
+        elif extra is not None:
+            guided["target"] = t
+        return zoomout(s, t, c, k, step, src_rows, extra)
+
+    monkeypatch.setattr(spectral, "zoomout", reverse_without_normals)
+    without = spectral_match(src, tgt)
+    np.testing.assert_array_equal(with_normals.dense, without.dense)  # the same forward map
+    kept = with_normals.correspondence
+    assert len(kept) > 1.1 * len(without.correspondence)
+    apart = np.linalg.norm(b.canonical[kept.target] - a.canonical[kept.source], axis=1)
+    assert np.mean(apart < 0.05 * np.linalg.norm(np.ptp(figures.REST, axis=0))) > 0.9
 
 
 def test_point_clouds_get_a_connected_basis_and_outward_normals():

@@ -355,7 +355,9 @@ def _finish(prep: _Prepared, options: SpectralOptions, start: _Start,
                                          options.normal_weight * tgt.normals)
     c, p = zoomout(src, tgt, c0, options.n_eigen, extra=normals)
     # The reverse map, for the cycle test, starts from the transpose (C is near-orthogonal).
-    _, q = zoomout(tgt, src, c[:24, :24].T.copy(), options.n_eigen)
+    # It compares the same normals, turned back, or points the normals mended would fail it.
+    back = None if normals is None else (normals[1] @ turn, normals[0] @ turn)
+    _, q = zoomout(tgt, src, c[:24, :24].T.copy(), options.n_eigen, extra=back)
 
     cycle = np.linalg.norm(src.points - src.points[q[p]], axis=1) / src.diameter
     desc = np.linalg.norm(d_src - d_tgt[p], axis=1)
