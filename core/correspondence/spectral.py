@@ -309,17 +309,10 @@ class _Start:
     c0: np.ndarray
 
 
-def _match_at(prep: _Prepared, options: SpectralOptions,
-              embedded: tuple[np.ndarray, np.ndarray] | None = None,
-              turn: np.ndarray | None = None) -> SpectralMatch:
-    """The map at one working size; ``embedded``: both keyframes' canonical positions, per
-    input point (pairs that are not two meshes); ``turn``: a rotation of the source into the
-    target's frame, under which the final ZoomOut also compares normals."""
-    return _finish(prep, options, _start(prep, options, embedded), turn)
-
-
 def _start(prep: _Prepared, options: SpectralOptions,
            embedded: tuple[np.ndarray, np.ndarray] | None) -> _Start:
+    """The start of the map at one working size; ``embedded``: both keyframes' canonical
+    positions, per input point (pairs that are not two meshes)."""
     src, tgt, screen = prep.src, prep.tgt, prep.screen
     wks_src, wks_tgt = prep.wks_src, prep.wks_tgt
     d_src, d_tgt, e_src, e_tgt = wks_src, wks_tgt, None, None
@@ -348,6 +341,8 @@ def _start(prep: _Prepared, options: SpectralOptions,
 
 def _finish(prep: _Prepared, options: SpectralOptions, start: _Start,
             turn: np.ndarray | None) -> SpectralMatch:
+    """The map from its start; ``turn``: a rotation of the source into the target's frame,
+    under which the final ZoomOut (and the cycle test's reverse one) also compares normals."""
     s_rows, t_rows, src, tgt = prep.s_rows, prep.t_rows, prep.src, prep.tgt
     d_src, d_tgt, e_src, e_tgt = start.d_src, start.d_tgt, start.e_src, start.e_tgt
     handedness, c0 = start.handedness, start.c0
