@@ -346,12 +346,13 @@ def _finish(prep: _Prepared, options: SpectralOptions, start: _Start,
     s_rows, t_rows, src, tgt = prep.s_rows, prep.t_rows, prep.src, prep.tgt
     d_src, d_tgt, e_src, e_tgt = start.d_src, start.d_tgt, start.e_src, start.e_tgt
     handedness, c0 = start.handedness, start.c0
-    normals = None if turn is None else (options.normal_weight * src.normals @ turn.T,
-                                         options.normal_weight * tgt.normals)
+    w = options.normal_weight
+    normals = None if turn is None else (w * src.normals @ turn.T, w * tgt.normals)
     c, p = zoomout(src, tgt, c0, options.n_eigen, extra=normals)
     # The reverse map, for the cycle test, starts from the transpose (C is near-orthogonal).
-    # It compares the same normals, turned back, or points the normals mended would fail it.
-    back = None if normals is None else (normals[1] @ turn, normals[0] @ turn)
+    # It compares the same normals in the source's frame, or the points the normals mended
+    # would fail it.
+    back = None if turn is None else (w * tgt.normals @ turn, w * src.normals)
     _, q = zoomout(tgt, src, c[:24, :24].T.copy(), options.n_eigen, extra=back)
 
     cycle = np.linalg.norm(src.points - src.points[q[p]], axis=1) / src.diameter
