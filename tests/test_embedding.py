@@ -22,25 +22,26 @@ from core.normals import oriented_normals
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _min_inside(sample: figures.Sample, fig: figures.Figure, pose) -> np.ndarray:
-    pos, rot = figures.posed_frames(fig, pose)
-    out = np.full(len(sample.points), np.inf)
-    for b, (ja, jb, *_r) in enumerate(figures.BONES):
-        ia, ib = figures.INDEX[ja], figures.INDEX[jb]
-        frame = tuple(rot[ia] @ e for e in figures._bone_frame(fig.rest[ia], fig.rest[ib]))
-        length = float(np.linalg.norm(fig.rest[ib] - fig.rest[ia]))
-        out = np.minimum(out, figures._inside(sample.points, pos[ia], frame, length,
-                                              *fig.radii[b], *fig.shape[b]))
-    return out
-
-
 def test_figure_samples_lie_on_the_union_of_the_posed_capsules():
     rng = np.random.default_rng(7)
     fig, pose = figures.random_figure(rng), figures.random_pose(rng)
     s = figures.sample_surface(fig, pose, 3000, rng)
     assert len(s.points) == 3000
-    np.testing.assert_allclose(_min_inside(s, fig, pose), 1.0, atol=1e-6)
+    np.testing.assert_allclose(figures.inside_ratio(fig, pose, s.points), 1.0, atol=1e-6)
     assert np.all(np.abs(np.linalg.norm(s.normals, axis=1) - 1) < 1e-9)
+
+
+def test_figure_meshes_are_closed_outward_and_on_the_union_of_the_capsules():
+    rng = np.random.default_rng(17)
+    fig, pose = figures.random_figure(rng), figures.random_pose(rng)
+    verts, faces = figures.surface_mesh(fig, pose, spacing=0.015)
+    mesh = trimesh.Trimesh(verts, faces, process=False)
+    assert mesh.is_watertight and mesh.volume > 0       # closed, faces facing out
+    # Marching cubes interpolates a field that is not a distance: on the surface to a few %.
+    assert np.quantile(np.abs(figures.inside_ratio(fig, pose, verts) - 1.0), 0.99) < 0.1
+    samples = figures.sample_surface(fig, pose, 4000, rng)
+    gap, _ = cKDTree(verts).query(samples.points)
+    assert np.quantile(gap, 0.99) < 0.015               # and it covers the whole figure
 
 
 def test_canonical_positions_are_the_reference_figure_at_rest_whatever_the_pose():

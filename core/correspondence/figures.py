@@ -242,19 +242,52 @@ def sample_surface(figure: Figure, pose: dict[str, np.ndarray], n: int,
         extra *= 1.5
 
 
-def _draw(figure: Figure, pose: dict[str, np.ndarray], n_drawn: int,
-          rng: np.random.Generator) -> Sample:
+def _posed_bones(figure: Figure, pose: dict[str, np.ndarray]) -> tuple[np.ndarray, list]:
+    """Posed joint positions and, per bone, (joint a, joint b, frame, length, r0, r1, sx, sy)."""
     pos, rot = posed_frames(figure, pose)
-    ref = reference_figure()
     per_bone = []
     for b, (ja, jb, *_rest) in enumerate(BONES):
         ia, ib = INDEX[ja], INDEX[jb]
         rest_frame = _bone_frame(figure.rest[ia], figure.rest[ib])
-        g = rot[ia]
-        frame = tuple(g @ e for e in rest_frame)
+        frame = tuple(rot[ia] @ e for e in rest_frame)
         length = float(np.linalg.norm(figure.rest[ib] - figure.rest[ia]))
         (r0, r1), (sx, sy) = figure.radii[b], figure.shape[b]
         per_bone.append((ia, ib, frame, length, r0, r1, sx, sy))
+    return pos, per_bone
+
+
+def inside_ratio(figure: Figure, pose: dict[str, np.ndarray], points: np.ndarray) -> np.ndarray:
+    """min over bones of ``_inside``: below 1 inside the posed figure, 1 on its surface."""
+    pos, per_bone = _posed_bones(figure, pose)
+    out = np.full(len(points), np.inf)
+    for ia, _, frame, length, r0, r1, sx, sy in per_bone:
+        out = np.minimum(out, _inside(points, pos[ia], frame, length, r0, r1, sx, sy))
+    return out
+
+
+def surface_mesh(figure: Figure, pose: dict[str, np.ndarray], spacing: float = 0.008
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """A triangle mesh of the posed figure (vertices, faces): marching cubes of the union of
+    its capsules on a grid of ``spacing`` (standing heights), outward faces. For tests and
+    calibration scripts that need meshes, which the sampled ``Sample`` is not."""
+    from skimage import measure  # here, so that the embedding's training needs no skimage
+
+    pos, _ = _posed_bones(figure, pose)
+    reach = 2.0 * float(np.max(figure.radii * figure.shape.max(1, keepdims=True)))
+    lo = pos.min(0) - reach
+    dims = np.ceil((pos.max(0) + reach - lo) / spacing).astype(int) + 1
+    axes = [lo[i] + spacing * np.arange(dims[i]) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    field = inside_ratio(figure, pose, grid).reshape(tuple(dims))
+    verts, faces, _, _ = measure.marching_cubes(field, 1.0, spacing=(spacing,) * 3,
+                                                gradient_direction="descent")
+    return verts + lo, faces.astype(np.int64)
+
+
+def _draw(figure: Figure, pose: dict[str, np.ndarray], n_drawn: int,
+          rng: np.random.Generator) -> Sample:
+    pos, per_bone = _posed_bones(figure, pose)
+    ref = reference_figure()
     areas = np.array([np.pi * L * (r0 + r1) * 0.5 * (sx + sy) + 2 * np.pi * (r0 ** 2 + r1 ** 2)
                       for (_, _, _, L, r0, r1, sx, sy) in per_bone])
     counts = rng.multinomial(n_drawn, areas / areas.sum())
