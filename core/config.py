@@ -77,6 +77,10 @@ class TrainConfig:
     surface_area_sharpness: float = 100.0
     flow_steps: int = 4              # integration steps across one pair during training
     flow_integrator: str = "midpoint"
+    # Each step moves the flow's inner time levels j/n by up to ± this share of half a step,
+    # drawn anew, so that φ is held to the carried surface at every time, not at n fixed ones
+    # (0: the fixed grid).
+    flow_level_jitter: float = 0.0
     symmetric_matching: bool = True  # also match targets carried back to s = 0
     # Progress points at which pairs with estimated matches and a bare cloud get coverage
     # matches for what those leave uncovered, through the flow so far (``core.coverage``).

@@ -66,11 +66,13 @@ def continuity_loss(v_end: Tensor, v_start: Tensor) -> Tensor:
     return ((v_end - v_start) ** 2).sum(-1).mean()
 
 
-def acceleration_loss(velocities: list[Tensor], step: float) -> Tensor:
+def acceleration_loss(velocities: list[Tensor], step: float | list[float]) -> Tensor:
     """‖DV/Ds‖² along the flow: the change of each carried point's velocity between time
-    levels ``step`` apart. Not in the paper; it prefers paths of steady speed and direction
-    where nothing in the data asks for a turn (docs/method.md, *Losses*)."""
-    acc = [(b - a) / step for a, b in zip(velocities[:-1], velocities[1:])]
+    levels ``step`` apart (one length, or one per interval). Not in the paper; it prefers
+    paths of steady speed and direction where nothing in the data asks for a turn
+    (docs/method.md, *Losses*)."""
+    steps = step if isinstance(step, list) else [step] * (len(velocities) - 1)
+    acc = [(b - a) / h for a, b, h in zip(velocities[:-1], velocities[1:], steps)]
     return torch.cat(acc).pow(2).sum(-1).mean()
 
 

@@ -51,6 +51,7 @@ class Batch:
     key_box: Rows             # box samples at a keyframe (s = 0 or 1) ...
     key_box_s: Tensor
     key_box_dist: Tensor      # ... with their unsigned distance to it
+    level_s: list[float]      # the flow's time levels this step, 0 … 1 (``level_times``)
 
 
 def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
@@ -96,7 +97,19 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
     joined = {name: Rows.cat(v) if isinstance(v[0], Rows) else
               _cat_or_none(v) if name.endswith("normals") else torch.cat(v)
               for name, v in parts.items()}
-    return Batch(**joined, box=box, box_s=torch.rand(cfg.batch_box, generator=gen))
+    return Batch(**joined, box=box, box_s=torch.rand(cfg.batch_box, generator=gen),
+                 level_s=level_times(cfg, gen))
+
+
+def level_times(cfg: TrainConfig, gen: torch.Generator) -> list[float]:
+    """The flow's time levels for one step: 0, the inner j/n each moved by up to
+    ± ``flow_level_jitter`` × half a step, and 1."""
+    n = cfg.flow_steps
+    inner = torch.arange(1, n, dtype=torch.float64)
+    if cfg.flow_level_jitter > 0 and n > 1:
+        inner = inner + cfg.flow_level_jitter * (torch.rand(n - 1, generator=gen,
+                                                             dtype=torch.float64) - 0.5)
+    return [0.0] + (inner / n).tolist() + [1.0]
 
 
 def _cat_or_none(parts: list[Tensor | None]) -> Tensor | None:
@@ -114,14 +127,15 @@ class Flow:
 
 
 def rollout(net: FourDeformNet, x0: Tensor, code: Tensor, cfg: TrainConfig,
-            jet_at_end: bool) -> Flow:
-    """Integrate dx/ds = V(x, s, z) from s = 0 to 1, taking V's Jacobian at every level."""
-    n = cfg.flow_steps
-    h = 1.0 / n
+            jet_at_end: bool, level_s: list[float] | None = None) -> Flow:
+    """Integrate dx/ds = V(x, s, z) from s = 0 to 1 through the time levels ``level_s``
+    (default: j/n), taking V's Jacobian at every level."""
+    times = [j / cfg.flow_steps for j in range(cfg.flow_steps + 1)] if level_s is None \
+        else level_s
+    n = len(times) - 1
     x = x0
     flow = Flow([], [], [], [])
-    for j in range(n + 1):
-        s = j * h
+    for j, s in enumerate(times):
         flow.levels.append(x)
         flow.s.append(s)
         if j == n and not jet_at_end:
@@ -131,6 +145,7 @@ def rollout(net: FourDeformNet, x0: Tensor, code: Tensor, cfg: TrainConfig,
         flow.jac.append(jet.grad)
         if j == n:
             break
+        h = times[j + 1] - s
         if cfg.flow_integrator == "euler":
             x = x + h * jet.value
         else:
@@ -171,7 +186,7 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
     couple = coupling > 0.0
 
     with torch.set_grad_enabled(train_velocity and torch.is_grad_enabled()):
-        flow = rollout(net, flowing.x, code, cfg, jet_at_end=couple)
+        flow = rollout(net, flowing.x, code, cfg, jet_at_end=couple, level_s=batch.level_s)
     if train_velocity:
         # The Laplacian costs twice the Jacobian: take it on the box samples and on a fixed
         # share of the flow's points (an unbiased subsample of the same integral).
@@ -198,7 +213,7 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
         out["volume"] = L.volume_loss(jac)
         out["distortion"] = L.distortion_loss(jac)
         if (cfg.weights.acceleration or 0.0) > 0 and len(flow.v) > 1:
-            out["acceleration"] = L.acceleration_loss(flow.v, 1.0 / cfg.flow_steps)
+            out["acceleration"] = L.acceleration_loss(flow.v, _steps(flow))
         if durations is not None:
             continuity = _continuity(net, batch.tgt_surface, durations)
             if continuity is not None:
@@ -270,14 +285,19 @@ def _carried_normals(flow: Flow, normals: Tensor, rows: slice | Tensor) -> Tenso
     normals towards the plane of rotation at every step. Detached: they supervise φ's
     orientation at the in-between levels.
     """
-    n, h, out = normals.detach(), 1.0 / (len(flow.levels) - 1), []
+    n, out = normals.detach(), []
     eye = torch.eye(3)
-    for j in range(len(flow.levels) - 1):
+    for j, h in enumerate(_steps(flow)):
         a = -0.5 * (flow.jac[j][rows] + flow.jac[j + 1][rows]).detach().transpose(1, 2)
         rhs = n + 0.5 * h * (a @ n.unsqueeze(-1)).squeeze(-1)
         n = L.unit(torch.linalg.solve(eye - 0.5 * h * a, rhs))
         out.append(n)
     return torch.cat(out)
+
+
+def _steps(flow: Flow) -> list[float]:
+    """The lengths of the flow's time steps, level to level."""
+    return [b - a for a, b in zip(flow.s[:-1], flow.s[1:])]
 
 
 def _continuity(net: FourDeformNet, at: Rows, durations: Tensor) -> Tensor | None:

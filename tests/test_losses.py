@@ -159,3 +159,9 @@ def test_acceleration_vanishes_on_steady_straight_paths_and_is_centripetal_on_a_
     vel = [torch.stack([-r * w * torch.sin(a), r * w * torch.cos(a), torch.zeros(N)], -1)
            for a in angles]
     assert float(L.acceleration_loss(vel, h)) == pytest.approx((r * w * w) ** 2, rel=1e-3)
+    # The same circle through uneven steps (jittered time levels), each divided by its own.
+    steps = [h, 2 * h, 0.5 * h]
+    times = [0.0, h, 3 * h, 3.5 * h]
+    vel = [torch.stack([-r * w * torch.sin(theta + w * t), r * w * torch.cos(theta + w * t),
+                        torch.zeros(N)], -1) for t in times]
+    assert float(L.acceleration_loss(vel, steps)) == pytest.approx((r * w * w) ** 2, rel=1e-3)

@@ -8,7 +8,8 @@ from core import losses as L
 from core.config import TrainConfig
 from core.keyframes import Keyframe, PairCorrespondence
 from core.model import FourDeformNet
-from core.objective import Flow, Rows, _carried_normals, draw_batch, rollout, step_losses
+from core.objective import (Flow, Rows, _carried_normals, draw_batch, level_times, rollout,
+                            step_losses)
 from core.sampling import pair_data, surface_pool
 
 
@@ -130,6 +131,31 @@ def test_continuity_compares_velocities_in_caller_time_at_the_shared_keyframe():
     assert "continuity" not in step_losses(net2, single, cfg, 0.0, True, torch.tensor([1.0]))
 
 
+def test_jittered_time_levels_stay_in_their_strata_and_the_flow_goes_through_them():
+    fixed = TrainConfig()
+    assert level_times(fixed, torch.Generator().manual_seed(0)) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    cfg = TrainConfig(flow_level_jitter=1.0)
+    gen = torch.Generator().manual_seed(0)
+    draws = np.array([level_times(cfg, gen) for _ in range(200)])
+    assert np.all(draws[:, 0] == 0.0) and np.all(draws[:, -1] == 1.0)
+    inner = draws[:, 1:-1]
+    grid = np.arange(1, cfg.flow_steps) / cfg.flow_steps
+    assert np.abs(inner - grid).max() <= 0.5 / cfg.flow_steps  # within half a step of j/n
+    assert np.all(np.diff(draws, axis=1) > 0)                  # so always in order
+    assert np.abs(inner - grid).max() > 0.4 / cfg.flow_steps   # and they do move
+    # The flow passes through the drawn levels and lands where the fixed grid lands it.
+    _, net, batch = _setup()
+    x0 = batch.src_surface.x
+    code = net.pair_code(batch.src_surface.pair)
+    with torch.no_grad():
+        flow = rollout(net, x0, code, cfg, jet_at_end=True, level_s=list(draws[0]))
+        grid_flow = rollout(net, x0, code, fixed, jet_at_end=True)
+    assert flow.s == list(draws[0]) and len(flow.levels) == len(flow.jac) == 5
+    moved = (grid_flow.levels[-1] - x0).norm(dim=-1).mean()
+    assert moved > 0
+    assert (flow.levels[-1] - grid_flow.levels[-1]).norm(dim=-1).mean() < 0.05 * moved
+
+
 def test_acceleration_is_taken_on_the_velocities_the_flow_carried_its_points_with():
     cfg, net, batch = _setup()
     cfg = cfg.with_regularisers(acceleration=2.0)
@@ -143,6 +169,14 @@ def test_acceleration_is_taken_on_the_velocities_the_flow_carried_its_points_wit
         torch.testing.assert_close(terms["acceleration"].detach(),
                                    L.acceleration_loss(flow.v, 1.0 / cfg.flow_steps),
                                    rtol=1e-5, atol=1e-8)
+    # On jittered levels each velocity change is divided by its own step.
+    batch.level_s = [0.0, 0.2, 0.55, 0.7, 1.0]
+    terms = step_losses(net, batch, cfg, 1.0, train_velocity=True)
+    with torch.no_grad():
+        flow = rollout(net, flowing.x, net.pair_code(flowing.pair), cfg, True, batch.level_s)
+    torch.testing.assert_close(terms["acceleration"].detach(),
+                               L.acceleration_loss(flow.v, [0.2, 0.35, 0.15, 0.3]),
+                               rtol=1e-4, atol=1e-8)
     # V is frozen in the fine-tune: no regulariser of it is taken.
     assert "acceleration" not in step_losses(net, batch, cfg, 1.0, train_velocity=False)
 
