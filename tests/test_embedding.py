@@ -89,6 +89,25 @@ def test_the_training_script_writes_weights_the_loader_accepts(tmp_path):
     assert embed(pts, "z", 1.7, net=net).shape == (2000, 3)
 
 
+def test_the_mesh_gate_calibration_cuts_meshes_cleanly_and_scores_a_pair(capsys):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import calibrate_kept_share as cal
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    rng = np.random.default_rng(3)
+    fig, pose = figures.random_figure(rng), figures.random_pose(rng)
+    verts, faces, canonical = cal.posed_mesh(fig, pose, 0.02, rng)
+    cut_v, cut_f, cut_c = cal.cut_by_plane(verts, faces, canonical, rng)
+    assert 0.5 * len(verts) < len(cut_v) < len(verts) and cut_f.max() == len(cut_v) - 1
+    # Every kept vertex is one of the whole mesh's, with its canonical position.
+    gap, rows = cKDTree(verts).query(cut_v)
+    assert gap.max() == 0.0 and np.array_equal(cut_c, canonical[rows])
+    cal.main(["--pairs", "1", "--spacing", "0.03", "--kinds", "whole"])
+    out = capsys.readouterr().out
+    assert "| 0 | whole |" in out and "| 0.00 | 1 of 1 |" in out
+
+
 def test_two_poses_of_a_figure_are_matched_through_canonical_positions():
     """On the distribution it was trained on; the benchmark bodies are another matter."""
     rng = np.random.default_rng(12345)  # streams the training script never draws
