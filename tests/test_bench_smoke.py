@@ -7,7 +7,7 @@ import re
 import numpy as np
 import trimesh
 
-from bench import clouds, correspondence, landing, load, quality, speed
+from bench import clouds, correspondence, figure_clouds, landing, load, quality, speed
 
 
 def test_speed_benchmark_runs(capsys):
@@ -128,3 +128,23 @@ def test_a_template_s_vertices_are_scored_as_points_on_its_own_mesh():
     moved = v * [1.0, 2.0, 0.5]
     gt = clouds._vertices_on_faces(f, len(v))
     np.testing.assert_allclose(points_on_mesh(moved, f, gt), moved)
+
+
+def test_figure_clouds_know_where_every_point_goes_and_the_benchmark_runs(capsys):
+    from core.correspondence import figures
+    rng = np.random.default_rng(4)
+    fig, a, b = figures.random_figure(rng), figures.random_pose(rng), figures.random_pose(rng)
+    for w, pose in ((0.0, a), (1.0, b)):
+        got = figure_clouds.slerp_pose(a, b, w)
+        assert all(np.allclose(got[j], pose[j], atol=1e-9) for j in pose)
+    # At the pose a cloud was drawn in, its points' true positions are the points themselves,
+    # to the spacing of the dense sample they are looked up in.
+    cloud = figures.sample_surface(fig, a, 2000, rng)
+    found = figure_clouds.true_positions(fig, a, cloud.canonical, rng)
+    gap = np.linalg.norm(found - figure_clouds.HEIGHT * cloud.points, axis=1)
+    assert np.quantile(gap, 0.95) < 0.015
+    figure_clouds.main(["--figures", "1", "--budget", "3", "--points", "2000"])
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if line.startswith("| 0 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert float(cells[3]) > 0 and float(cells[5]) > 0       # it moved; linear is measured
