@@ -104,6 +104,8 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
 def level_times(cfg: TrainConfig, gen: torch.Generator) -> list[float]:
     """The flow's time levels for one step: 0, the inner j/n each moved by up to
     ± ``flow_level_jitter`` × half a step, and 1."""
+    if not 0.0 <= cfg.flow_level_jitter <= 1.0:  # beyond 1 the levels could change order
+        raise ValueError(f"flow_level_jitter must be in [0, 1], not {cfg.flow_level_jitter}")
     n = cfg.flow_steps
     inner = torch.arange(1, n, dtype=torch.float64)
     if cfg.flow_level_jitter > 0 and n > 1:

@@ -1,6 +1,7 @@
 """The step's objective takes each loss on the rows it names: recomputed here block by block."""
 
 import numpy as np
+import pytest
 import torch
 import trimesh
 
@@ -143,6 +144,8 @@ def test_jittered_time_levels_stay_in_their_strata_and_the_flow_goes_through_the
     assert np.abs(inner - grid).max() <= 0.5 / cfg.flow_steps  # within half a step of j/n
     assert np.all(np.diff(draws, axis=1) > 0)                  # so always in order
     assert np.abs(inner - grid).max() > 0.4 / cfg.flow_steps   # and they do move
+    with pytest.raises(ValueError, match="flow_level_jitter"):
+        level_times(TrainConfig(flow_level_jitter=1.5), gen)
     # The flow passes through the drawn levels and lands where the fixed grid lands it.
     _, net, batch = _setup()
     x0 = batch.src_surface.x
