@@ -101,14 +101,15 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
                  level_s=level_times(cfg, gen))
 
 
-def level_times(cfg: TrainConfig, gen: torch.Generator) -> list[float]:
+def level_times(cfg: TrainConfig, gen: torch.Generator | None = None) -> list[float]:
     """The flow's time levels for one step: 0, the inner j/n each moved by up to
-    ± ``flow_level_jitter`` × half a step, and 1."""
+    ± ``flow_level_jitter`` × half a step (drawn from ``gen``; without one, the fixed grid),
+    and 1."""
     if not 0.0 <= cfg.flow_level_jitter <= 1.0:  # beyond 1 the levels could change order
         raise ValueError(f"flow_level_jitter must be in [0, 1], not {cfg.flow_level_jitter}")
     n = cfg.flow_steps
     inner = torch.arange(1, n, dtype=torch.float64)
-    if cfg.flow_level_jitter > 0 and n > 1:
+    if gen is not None and cfg.flow_level_jitter > 0 and n > 1:
         inner = inner + cfg.flow_level_jitter * (torch.rand(n - 1, generator=gen,
                                                              dtype=torch.float64) - 0.5)
     return [0.0] + (inner / n).tolist() + [1.0]
@@ -131,9 +132,8 @@ class Flow:
 def rollout(net: FourDeformNet, x0: Tensor, code: Tensor, cfg: TrainConfig,
             jet_at_end: bool, level_s: list[float] | None = None) -> Flow:
     """Integrate dx/ds = V(x, s, z) from s = 0 to 1 through the time levels ``level_s``
-    (default: j/n), taking V's Jacobian at every level."""
-    times = [j / cfg.flow_steps for j in range(cfg.flow_steps + 1)] if level_s is None \
-        else level_s
+    (default: the fixed grid j/n), taking V's Jacobian at every level."""
+    times = level_times(cfg) if level_s is None else level_s
     n = len(times) - 1
     x = x0
     flow = Flow([], [], [], [])
