@@ -48,11 +48,7 @@ def cut_by_plane(verts: np.ndarray, faces: np.ndarray, canonical: np.ndarray,
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The faces on one side of a random plane (55–90% of the vertices), as
     ``figures.plane_cut`` cuts a sample; unreferenced vertices dropped."""
-    d = rng.normal(size=3)
-    d /= np.linalg.norm(d)
-    h = verts @ d
-    keep_vertex = h <= np.quantile(h, rng.uniform(0.55, 0.9))
-    faces = faces[keep_vertex[faces].all(1)]
+    faces = faces[figures.plane_side(verts, rng)[faces].all(1)]
     used = np.unique(faces)
     remap = np.full(len(verts), -1)
     remap[used] = np.arange(len(used))
@@ -95,8 +91,8 @@ def main(argv: list[str] | None = None) -> None:
         share = len(c) / len(m.source_rows)
         rows.append((share, float(right.mean()) if len(c) else 0.0, len(c)))
         print(f"| {i} | {kind} | {len(a[0])} / {len(b[0])} | {share:.3f} | {rows[-1][1]:.1%} "
-              f"| {dense.mean():.1%} | {m.handedness:.3f} | {m.area_distortion:.3f} | {m.tear:.4f} |",
-              flush=True)
+              f"| {dense.mean():.1%} | {m.handedness:.3f} | {m.area_distortion:.3f} "
+              f"| {m.tear:.4f} |", flush=True)
     print("\n| min kept share | pairs through | their kept matches right (pooled) | worst pair |")
     print("|---|---|---|---|")
     for t in THRESHOLDS:

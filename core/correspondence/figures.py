@@ -343,10 +343,15 @@ def keep_points(sample: Sample, keep: np.ndarray) -> Sample:
 
 def plane_cut(sample: Sample, rng: np.random.Generator) -> Sample:
     """A partial shape: everything on one side of a random plane, 55–90% of the points kept."""
+    return keep_points(sample, plane_side(sample.points, rng))
+
+
+def plane_side(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Which points lie on one side of a random plane placed to keep 55–90% of them."""
     d = rng.normal(size=3)
     d /= np.linalg.norm(d)
-    h = sample.points @ d
-    return keep_points(sample, h <= np.quantile(h, rng.uniform(0.55, 0.9)))
+    h = points @ d
+    return h <= np.quantile(h, rng.uniform(0.55, 0.9))
 
 
 def depth_view(sample: Sample, rng: np.random.Generator) -> Sample:
