@@ -21,10 +21,10 @@ def local_orientation(src: Surface, tgt: Surface, p: np.ndarray,
     nb = src.neighbours[rows]                                    # (m, k)
     d_src = src.points[nb] - src.points[rows][:, None, :]        # (m, k, 3)
     d_tgt = tgt.points[p[nb]] - tgt.points[p[rows]][:, None, :]
-    return _tangent_det_sign(d_src, d_tgt, src.normals[rows], tgt.normals[p[rows]])
+    return tangent_det_sign(d_src, d_tgt, src.normals[rows], tgt.normals[p[rows]])
 
 
-def _tangent_det_sign(d_src: np.ndarray, d_tgt: np.ndarray, n_src: np.ndarray,
+def tangent_det_sign(d_src: np.ndarray, d_tgt: np.ndarray, n_src: np.ndarray,
                       n_tgt: np.ndarray) -> np.ndarray:
     a = np.einsum("mkc,mcj->mkj", d_src, _tangent_frame(n_src))  # (m, k, 2)
     b = np.einsum("mkc,mcj->mkj", d_tgt, _tangent_frame(n_tgt))
@@ -51,4 +51,4 @@ def coarse_orientation(src: Surface, tgt: Surface, p: np.ndarray, rows: np.ndarr
     nb = cKDTree(src.points[rows]).query(src.points[rows], neighbours + 1)[1][:, 1:]
     d_src = src.points[rows][nb] - src.points[rows][:, None, :]
     d_tgt = tgt.points[p][nb] - tgt.points[p][:, None, :]
-    return float(np.mean(_tangent_det_sign(d_src, d_tgt, src.normals[rows], tgt.normals[p]) > 0))
+    return float(np.mean(tangent_det_sign(d_src, d_tgt, src.normals[rows], tgt.normals[p]) > 0))

@@ -285,8 +285,8 @@ class _Prepared:
 def _prepare(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
              size: int) -> _Prepared:
     rng = np.random.default_rng(seed)
-    src_kf, s_rows = _matching_input(source, size, rng)
-    tgt_kf, t_rows = _matching_input(target, size, rng)
+    src_kf, s_rows = matching_input(source, size, rng)
+    tgt_kf, t_rows = matching_input(target, size, rng)
     src = build_surface(src_kf, options.n_eigen, "source")
     tgt = build_surface(tgt_kf, options.n_eigen, "target")
     r, t = rigid_alignment(src.points, tgt.points, seed=seed)
@@ -424,7 +424,7 @@ def _odd_signs(src: Surface, desc: np.ndarray, k: int, threshold: float) -> np.n
     return np.where(proj < threshold * proj.max(), -1.0, 1.0)
 
 
-def _matching_input(kf: Keyframe, limit: int,
+def matching_input(kf: Keyframe, limit: int,
                     rng: np.random.Generator) -> tuple[Keyframe, np.ndarray]:
     """The keyframe to match on and, per point of it, the index of the input point it is.
 

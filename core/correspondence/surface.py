@@ -56,7 +56,7 @@ def build_surface(kf: Keyframe, n_eigen: int, name: str) -> Surface:
         raise InvalidInput(f"{name}: points contain NaN or infinite values")
     if kf.is_mesh:
         lap, mass = laplacian_and_mass(v, kf.faces, name)
-        normals = _mesh_normals(v, kf.faces)
+        normals = mesh_normals(v, kf.faces)
     else:
         normals = _point_normals(v, kf.normals)
         lap, mass = _point_operators(v, normals, name)
@@ -90,7 +90,7 @@ def _eigen(lap: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np
     return np.maximum(evals[order], 0.0), evecs[:, order]
 
 
-def _mesh_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+def mesh_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # area-weighted
     n = np.zeros_like(v)
     for c in range(3):
