@@ -12,7 +12,9 @@ For every pair and input kind it runs the spectral matcher behind
 markdown table: mean geodesic error / √area and the share of points within 5% of the
 target's diameter, both for the dense map (every source point) and for the matches the
 estimator kept (and their mean geodesic error in cm), plus the number kept (or "refused" when
-too few pass its checks to be trusted), the map's agreement with the learned embedding's own
+too few pass its checks to be trusted; a whole mesh against a part of one that the spectral
+matcher refuses gets the anchors of ``core.correspondence.partial`` as its kept matches, the
+dense column staying the spectral map's), the map's agreement with the learned embedding's own
 map (pairs that are not two meshes; below ``SpectralOptions.min_agreement`` the pair is
 refused), the map's area distortion (``functional_map.area_distortion``: 0 for a map that
 keeps area), its tear share (``SpectralMatch.tear``: neighbouring points sent more than a
@@ -36,6 +38,7 @@ import potpourri3d as pp3d
 import trimesh
 
 from core.correspondence.canonical import canonical_match
+from core.correspondence.partial import is_partial_pair, partial_match
 from core.correspondence.spectral import reliable, spectral_match
 from core.keyframes import Keyframe
 
@@ -158,8 +161,12 @@ def run_case(case: Case, n_points: int, seed: int, matcher: str = "spectral") ->
         # What estimate_correspondence does for inputs of this size, kept apart so that the
         # dense map can be scored even where the estimate is refused.
         dense = spectral_match(case.source, case.target, seed=seed)
-        # Refused as unreliable: scored on the dense map only.
+        # Refused as unreliable: scored on the dense map only, unless the pair is a whole
+        # against a part and its anchors are trusted (what estimate_correspondence does).
         corr = dense.correspondence if reliable(dense) else None
+        if corr is None and is_partial_pair(case.source, case.target):
+            anchors = partial_match(case.source, case.target)
+            corr = anchors.correspondence if anchors.reliable else None
     seconds = time.perf_counter() - t0
     mesh = trimesh.Trimesh(case.gt_vertices, case.gt_faces, process=False)
     solver = pp3d.MeshHeatMethodDistanceSolver(case.gt_vertices, case.gt_faces)

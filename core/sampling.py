@@ -48,6 +48,7 @@ class PairData:
     # Estimated matches with a bare cloud get coverage matches during training where they
     # leave the target uncovered (``coverage.coverage_matches``); None until the first check.
     estimated: bool = False
+    partial: bool = False     # a whole mesh against a part of one (``partial.is_partial_pair``)
     cover_source: Tensor | None = None    # (C, 3)
     cover_target: Tensor | None = None    # (C, 3)
 
@@ -58,6 +59,15 @@ class PairData:
         on (docs/method.md)."""
         return self.estimated and len(self.match_source) > 0 and \
             not (self.source.from_mesh and self.target.from_mesh)
+
+    @property
+    def landed_on(self) -> bool:
+        """Whether the trained flow is corrected onto these matches (``core.landing``): not
+        where they are estimated with a bare cloud, nor estimated anchors between a whole and
+        a part (docs/method.md: some are wrong, and the flow, fitting all, is the better
+        guess)."""
+        return len(self.match_source) > 0 and not self.estimated_with_cloud and \
+            not (self.estimated and self.partial)
 
 
 def surface_pool(kf: Keyframe, size: int, knn: int, rng: np.random.Generator) -> SurfacePool:
@@ -105,7 +115,7 @@ def local_sigma(points: np.ndarray, knn: int) -> np.ndarray:
 
 def pair_data(index: int, source_kf: Keyframe, target_kf: Keyframe, source: SurfacePool,
               target: SurfacePool, corr: PairCorrespondence,
-              estimated: bool = False) -> PairData:
+              estimated: bool = False, partial: bool = False) -> PairData:
     """``estimated`` matches are drawn evenly over the surface (``_spread_evenly``: their
     density is the estimator's, not the client's choice) and, with a bare cloud, coverage
     matches."""
@@ -114,7 +124,7 @@ def pair_data(index: int, source_kf: Keyframe, target_kf: Keyframe, source: Surf
     src = source_kf.vertices[corr.source]
     return PairData(index, source, target, to(src), to(target_kf.vertices[corr.target]),
                     to(conf), to(_spread_evenly(src)) if estimated and len(src) else None,
-                    estimated=estimated)
+                    estimated=estimated, partial=partial)
 
 
 def _spread_evenly(points: np.ndarray, cell_share: float = 0.03) -> np.ndarray:

@@ -25,6 +25,7 @@ from . import coverage, landing
 from .advect import advect_normalised
 from .config import TrainConfig
 from .correspondence import PairMatches, match_summary, resolve_correspondences
+from .correspondence.partial import is_partial_pair
 from .keyframes import Keyframe, Normalisation, Sequence
 from .landing import PairLanding
 from .model import FourDeformNet, ShapeModel, Timeline
@@ -102,7 +103,8 @@ def prepare(sequence: Sequence, cfg: TrainConfig,
     # Measured on bare clouds (docs/method.md, *Matches drawn evenly*); on given matches,
     # spread as the client chose, it lost on one seed of two.
     pairs = [pair_data(i, normed[i], normed[i + 1], pools[i], pools[i + 1], c,
-                       estimated=given.correspondences[i] is None)
+                       estimated=given.correspondences[i] is None,
+                       partial=is_partial_pair(seq.keyframes[i], seq.keyframes[i + 1]))
              for i, c in enumerate(seq.correspondences)]
     pts = np.concatenate([kf.vertices for kf in normed])
     lo = torch.tensor(pts.min(0) - cfg.box_margin, dtype=torch.float32)
@@ -319,14 +321,18 @@ def fit_landing(model: ShapeModel, pairs: list[PairData]) -> dict[int, PairLandi
         return spreads[k]
     for pair in pairs:
         rows = landing.subsample(len(pair.match_source), seed=pair.index)
-        # Estimated matches against a bare cloud or scan are not landed on: a match's target
-        # is then a noisy sample, some are wrong, and the flow, which fits them all at once,
-        # is the better guess. Measured the same hour (13k, a 0→1, 120 s, seed 1): two clouds
+        # Estimated matches against a bare cloud or scan are not landed on (``landed_on``):
+        # a match's target is then a noisy sample, some are wrong, and the flow, which fits
+        # them all at once, is the better guess. Nor are a whole's estimated anchors on a part
+        # of it (13k partial pair d, 120 s, a first version of the anchors: its source ended
+        # 7.00 cm from its truth with landing, 4.67 cm by the flow; a few anchors are 5-10%
+        # of the diameter off).
+        # Measured the same hour (13k, a 0→1, 120 s, seed 1): two clouds
         # carried 1.21× linear interpolation's error with landing and 1.19× without, 5.70
         # against 5.54 cm at key 1; a template mesh against a cloud 1.69× against 1.42×,
         # 14.4 against 10.0 cm. Between two meshes they are vertex to vertex and nearly all
         # right, and landing helps (the pair's source 2.68 cm off at key 1, the flow 5.06).
-        if len(rows) == 0 or pair.estimated_with_cloud:
+        if len(rows) == 0 or not pair.landed_on:
             continue
         src, tgt = pair.match_source[rows], pair.match_target[rows]
         t0, t1 = float(times[pair.index]), float(times[pair.index + 1])

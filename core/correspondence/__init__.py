@@ -3,9 +3,11 @@
 ``estimate_correspondence`` is what training calls for a pair that came without matches:
 the spectral matcher (``spectral``) for meshes and point clouds, which handles articulation
 and left/right symmetry; the rigid matcher (``rigid``) only when the spectral one cannot run
-(too few points for a basis). A spectral estimate that keeps too few matches is never
-replaced by a guess: ``resolve_correspondences`` trains that pair without matches and says why
-(the default), or refuses the sequence (``UnreliableMatches``) when the caller asked for that.
+(too few points for a basis). A mesh pair the spectral matcher refuses, one of them a part
+of the other (``partial.is_partial_pair``), is matched again by geodesically consistent
+anchors (``partial``). An estimate that keeps too few matches is never replaced by a
+guess: ``resolve_correspondences`` trains that pair without matches and says why (the
+default), or refuses the sequence (``UnreliableMatches``) when the caller asked for that.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from ..keyframes import Keyframe, PairCorrespondence, Sequence
+from .partial import is_partial_pair, partial_match
 from .rigid import rigid_correspondence
 from .spectral import SpectralOptions, UnreliableMatches, require_reliable, spectral_match
 
@@ -32,7 +35,17 @@ def estimate_correspondence(source: Keyframe, target: Keyframe, seed: int = 0,
     if min(len(source.vertices), len(target.vertices)) < MIN_SPECTRAL_POINTS:
         return rigid_correspondence(source, target, seed=seed)
     match = spectral_match(source, target, seed=seed, options=options)
-    require_reliable(match, options)
+    try:
+        require_reliable(match, options)
+    except UnreliableMatches:
+        # A whole against a part of it: the part's functional map cannot fit the whole's,
+        # but distances along the surface survive the cut.
+        if not is_partial_pair(source, target):
+            raise
+        part = partial_match(source, target)
+        if not part.reliable:
+            raise
+        return part.correspondence
     return match.correspondence
 
 

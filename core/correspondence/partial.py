@@ -1,0 +1,334 @@
+"""A whole mesh against a part of one (a cut, a missing limb): geodesically consistent anchors.
+
+A functional map of a whole shape does not fit a part of it, and no descriptor of the part
+near its cut is like the whole's, so the spectral matcher refuses such pairs. What survives
+the cut is distance: two poses of one body are nearly isometric, so two points of the part a
+geodesic distance d apart are d apart on the whole too, wherever the path between them stays
+on the part (measured on the partial pair d: the true matches of its inner points keep their
+distances to within 0.3% of the diameter at the median). So:
+
+1. Points of the part far from its boundary each get a few candidate images on the whole:
+   the points whose geodesic discs (radii up to that distance to the boundary) grow in area
+   most alike. Such a disc is the same on the part as on the whole, which no spectral
+   descriptor is: a cut changes a shape's eigenfunctions everywhere (with wave kernel
+   signatures, 5–46% of the queries had a right candidate among 8, with disc areas 82–100%,
+   on a bumpy blob, a procedural figure and the partial pair d).
+2. The largest set of candidates that keep their pairwise distances is found by spectral
+   matching (Leordeanu and Hebert 2005): the leading eigenvector of the assignments'
+   affinity matrix, read greedily one to one, then pruned of anchors that disagree with the
+   others.
+3. Each anchor's image is then moved, within a small disc, to where its distances to the
+   other anchors agree best, and every inner point whose candidates' discs hold an image
+   that agrees with the anchors joins them; both alternate a few times.
+4. Distances cannot tell a shape from its mirror image: each of two disjoint anchor sets
+   (the second found with the first's assignments taken out) is tested for handedness with
+   outward normals (``orientation``), and the larger set that keeps it wins.
+
+The anchors are the matches: sparse, and each with how well its distances agree as its
+confidence. Mesh pairs only (the distances are shortest paths along edges).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from ..keyframes import Keyframe, PairCorrespondence
+from .orientation import tangent_det_sign
+from .spectral import matching_input
+from .surface import mesh_normals
+
+# Two meshes whose areas differ less than this are two whole shapes, not a part and a whole.
+MAX_AREA_RATIO = 0.95
+
+
+@dataclass(frozen=True)
+class PartialOptions:
+    working_size: int = 6_000     # larger meshes are decimated to about this many vertices
+    queries: int = 300            # inner points of the part that look for an image
+    inner: float = 0.15           # × diameter: how far from the part's boundary they lie
+    candidates: int = 8           # images per query, by descriptor
+    pool: int = 2500              # whole vertices the candidates are drawn from
+    radii: int = 7                # geodesic discs per point, whose areas describe it
+    sigma: float = 0.01           # × diameter: distance disagreement the affinity tolerates
+    pair_range: tuple[float, float] = (0.08, 0.5)  # × diameter: distances compared
+    prune: float = 0.01           # × diameter: anchors disagreeing more are dropped
+    accept: float = 0.01          # × diameter: a query joins below this disagreement
+    disc: float = 0.06            # × diameter: how far an image may move when refined
+    rounds: int = 5
+    min_anchors: int = 20         # fewer: no trustworthy anchor set (the pair is refused)
+
+
+@dataclass
+class PartialMatch:
+    correspondence: PairCorrespondence  # source → target, in the keyframes' own indices
+    handedness: float                   # share of anchors whose neighbourhood keeps it
+    residual: float                     # median distance disagreement, × diameter
+    area_ratio: float                   # the part's area over the whole's
+
+    @property
+    def reliable(self) -> bool:
+        return len(self.correspondence) > 0
+
+
+@dataclass
+class _Side:
+    """One mesh on the pair's common scale: its edge graph, vertex areas and normals."""
+
+    rows: np.ndarray      # input vertex of each working vertex
+    points: np.ndarray
+    normals: np.ndarray
+    graph: sp.csr_matrix  # edges weighted by their length
+    boundary: np.ndarray  # vertices on an edge of one face only
+    mass: np.ndarray      # a third of the area of the faces round each vertex
+
+
+def is_partial_pair(source: Keyframe, target: Keyframe) -> bool:
+    """Two meshes, the smaller clearly so (``MAX_AREA_RATIO``) and open (it has a boundary):
+    the pairs ``partial_match`` is for."""
+    if not (source.is_mesh and target.is_mesh):
+        return False
+    areas = [_area(kf.vertices, kf.faces) for kf in (source, target)]
+    smaller = (source, target)[int(np.argmin(areas))]
+    return min(areas) < MAX_AREA_RATIO * max(areas) and _has_boundary(np.asarray(smaller.faces))
+
+
+def partial_match(source: Keyframe, target: Keyframe,
+                  options: PartialOptions = PartialOptions()) -> PartialMatch:
+    """Anchors between two meshes one of which is a part of the other (the smaller in area).
+
+    Refused (no matches) when no set of ``options.min_anchors`` anchors keeps its distances
+    and the surfaces' handedness."""
+    rng = np.random.default_rng(0)
+    kfs = [matching_input(kf, options.working_size, rng) for kf in (source, target)]
+    areas = [_area(kf.vertices, kf.faces) for kf, _ in kfs]
+    part_is_source = areas[0] < areas[1]
+    scale = np.sqrt(max(areas))
+    sides = [_side(kf, rows, scale) for kf, rows in kfs]
+    part, whole = (sides[0], sides[1]) if part_is_source else (sides[1], sides[0])
+    ratio = min(areas) / max(areas)
+    diameter = float(np.linalg.norm(np.ptp(whole.points, axis=0)))
+
+    anchors = _anchors(part, whole, diameter, options)
+    if anchors is None:
+        return PartialMatch(PairCorrespondence.none(), 0.0, float("nan"), ratio)
+    on_part, on_whole, residual, handed = anchors
+    sure = np.isfinite(residual)  # an anchor with too few others in range is not refined
+    if sure.sum() < options.min_anchors:
+        return PartialMatch(PairCorrespondence.none(), handed, float("nan"), ratio)
+    on_part, on_whole, residual = on_part[sure], on_whole[sure], residual[sure]
+    conf = np.exp(-((residual / (options.accept * diameter)) ** 2))
+    p_rows, w_rows = part.rows[on_part], whole.rows[on_whole]
+    src, tgt = (p_rows, w_rows) if part_is_source else (w_rows, p_rows)
+    _, first = np.unique(src, return_index=True)  # decimation can merge two anchors
+    corr = PairCorrespondence(src[first], tgt[first], conf[first])
+    return PartialMatch(corr, handed, float(np.median(residual) / diameter), ratio)
+
+
+def _anchors(part: _Side, whole: _Side, diameter: float, options: PartialOptions
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """Anchor rows on the part and the whole, their disagreement and their handedness."""
+    rng = np.random.default_rng(0)
+    boundary = _boundary_distance(part)
+    inner = np.nonzero(boundary > options.inner * diameter)[0]
+    if len(inner) < options.min_anchors:
+        return None
+    queries = np.sort(rng.choice(inner, min(options.queries, len(inner)), replace=False))
+    # Candidates among an even share of the whole, so that at any resolution a query's few
+    # candidates are a few places, not one place's neighbouring vertices.
+    pool = np.sort(rng.choice(len(whole.points), min(options.pool, len(whole.points)),
+                              replace=False))
+    # Discs no wider than the queries' distance to the boundary: each lies whole on the part.
+    radii = diameter * np.linspace(0.02, 0.93 * options.inner, options.radii)
+    d_part, d_whole = _disc_areas(part, queries, radii), _disc_areas(whole, pool, radii)
+    candidates = pool[cKDTree(d_whole).query(d_part, options.candidates)[1]]
+    g_part = _geodesic(part, queries)          # (queries, part)
+    cand_rows = np.unique(candidates)
+    g_cand = _geodesic(whole, cand_rows)       # (candidates, whole)
+    at = np.searchsorted(cand_rows, candidates)  # candidate → its g_cand row
+
+    best = None
+    taken = np.zeros(candidates.size, bool)
+    for _ in range(2):  # a set and, with its assignments taken out, its mirror image
+        seed = _consistent_set(g_part[:, queries], g_cand, candidates, at, taken, diameter,
+                               options)
+        if seed is None:
+            break
+        taken[seed] = True
+        q_idx, w_idx = np.divmod(seed, options.candidates)
+        on_part = queries[q_idx]
+        on_whole = candidates[q_idx, w_idx]
+        grown = _grow(part, whole, queries, g_part, candidates, at, g_cand, on_part, on_whole,
+                      diameter, options)
+        if grown is None:
+            continue
+        handed = _handedness(part, whole, grown[0], grown[1])
+        if handed >= 0.5 and (best is None or len(grown[0]) > len(best[0])):
+            best = (*grown, handed)
+    return best
+
+
+def _consistent_set(g_part: np.ndarray, g_cand: np.ndarray, candidates: np.ndarray,
+                    at: np.ndarray, taken: np.ndarray, diameter: float,
+                    options: PartialOptions) -> np.ndarray | None:
+    """Assignments (flat indices into ``candidates``) that keep their pairwise distances."""
+    n_q, k = candidates.shape
+    a_q = np.repeat(np.arange(n_q), k)
+    a_w = candidates.ravel()
+    d1 = g_part[a_q][:, a_q]
+    d2 = g_cand[at.ravel()][:, a_w]
+    lo, hi = options.pair_range
+    affinity = np.exp(-((d1 - d2) ** 2) / (2 * (options.sigma * diameter) ** 2))
+    # Short distances agree trivially (they would make a compact cluster win), long ones on
+    # the part may detour round the cut: neither says anything.
+    affinity[(d1 < lo * diameter) | (d1 > hi * diameter)] = 0.0
+    affinity[a_q[:, None] == a_q[None]] = 0.0
+    affinity[a_w[:, None] == a_w[None]] = 0.0
+    affinity[taken] = 0.0
+    affinity[:, taken] = 0.0
+    x = np.full(len(affinity), 1.0 / np.sqrt(len(affinity)))
+    for _ in range(50):
+        x = affinity @ x
+        norm = np.linalg.norm(x)
+        if norm == 0:
+            return None
+        x /= norm
+    chosen: list[int] = []
+    used_q, used_w = set(), set()
+    for a in np.argsort(-x):
+        if x[a] < 0.05 * x.max():
+            break
+        if a_q[a] in used_q or a_w[a] in used_w:
+            continue
+        # One that agrees with the set far less than its first member does is not of it.
+        if chosen and affinity[a, chosen].mean() < 0.3 * affinity[chosen[0], chosen].mean():
+            continue
+        chosen.append(int(a))
+        used_q.add(a_q[a])
+        used_w.add(a_w[a])
+    chosen_arr = np.array(chosen)
+    # Anchors whose distances to the others disagree (at the median) are not of the set.
+    for _ in range(5):
+        if len(chosen_arr) < options.min_anchors:
+            return None
+        gap = np.abs(d1[np.ix_(chosen_arr, chosen_arr)] - d2[np.ix_(chosen_arr, chosen_arr)])
+        keep = np.median(gap, axis=1) < options.prune * diameter
+        if keep.all():
+            return chosen_arr
+        chosen_arr = chosen_arr[keep]
+    return chosen_arr if len(chosen_arr) >= options.min_anchors else None
+
+
+def _grow(part: _Side, whole: _Side, queries: np.ndarray, g_part: np.ndarray,
+          candidates: np.ndarray, at: np.ndarray, g_cand: np.ndarray, on_part: np.ndarray,
+          on_whole: np.ndarray, diameter: float, options: PartialOptions
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Refine the anchors' images and let inner points join, ``options.rounds`` times."""
+    hi = options.pair_range[1]
+    discs = [np.nonzero(np.min(g_cand[at[q]], axis=0) < options.disc * diameter)[0]
+             for q in range(len(queries))]
+    for _ in range(options.rounds):
+        on_whole, _ = _refine(part, whole, on_part, on_whole, diameter, options)
+        from_anchor = _geodesic(whole, on_whole)   # (anchors, whole)
+        joined_p, joined_w = [], []
+        for q, row in enumerate(queries):
+            d = g_part[q][on_part]
+            use = d < hi * diameter
+            if use.sum() < 4:
+                continue
+            gap = np.median(np.abs(d[use, None] - from_anchor[use][:, discs[q]]), axis=0)
+            if gap.min() < options.accept * diameter:
+                joined_p.append(row)
+                joined_w.append(discs[q][np.argmin(gap)])
+        if len(joined_p) < options.min_anchors:
+            return None
+        on_part, on_whole = np.array(joined_p), np.array(joined_w)
+    on_whole, residual = _refine(part, whole, on_part, on_whole, diameter, options)
+    return on_part, on_whole, residual
+
+
+def _refine(part: _Side, whole: _Side, on_part: np.ndarray, on_whole: np.ndarray,
+            diameter: float, options: PartialOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Each anchor's image moved within its disc to where its distances to the other anchors
+    agree best with the part's; returns the images and each one's median disagreement."""
+    hi = options.pair_range[1] * diameter
+    g_part = _geodesic(part, on_part)[:, on_part]
+    residual = np.full(len(on_part), np.inf)
+    for _ in range(4):
+        from_anchor = _geodesic(whole, on_whole)
+        moved = on_whole.copy()
+        for i in range(len(on_part)):
+            disc = np.nonzero(from_anchor[i] < options.disc * diameter)[0]
+            others = np.nonzero((np.arange(len(on_part)) != i) & (g_part[i] < hi))[0]
+            if len(others) < 4:
+                continue
+            gap = np.median(np.abs(g_part[i, others][:, None] - from_anchor[others][:, disc]),
+                            axis=0)
+            moved[i] = disc[np.argmin(gap)]
+            residual[i] = gap.min()
+        if np.array_equal(moved, on_whole):
+            break
+        on_whole = moved
+    return on_whole, residual
+
+
+def _handedness(part: _Side, whole: _Side, on_part: np.ndarray, on_whole: np.ndarray,
+                neighbours: int = 6) -> float:
+    """Share of anchors whose neighbouring anchors keep their orientation about the normal."""
+    k = min(neighbours, len(on_part) - 1)
+    nb = cKDTree(part.points[on_part]).query(part.points[on_part], k + 1)[1][:, 1:]
+    d_part = part.points[on_part][nb] - part.points[on_part][:, None]
+    d_whole = whole.points[on_whole][nb] - whole.points[on_whole][:, None]
+    signs = tangent_det_sign(d_part, d_whole, part.normals[on_part], whole.normals[on_whole])
+    return float(np.mean(signs > 0))
+
+
+def _side(kf: Keyframe, rows: np.ndarray, scale: float) -> _Side:
+    v = np.asarray(kf.vertices, np.float64) / scale
+    f = np.asarray(kf.faces)
+    edges, uses = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]),
+                                    1), axis=0, return_counts=True)
+    w = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+    n = len(v)
+    graph = sp.coo_matrix((np.r_[w, w], (np.r_[edges[:, 0], edges[:, 1]],
+                                         np.r_[edges[:, 1], edges[:, 0]])), (n, n)).tocsr()
+    face_area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
+                                     axis=1)
+    mass = np.bincount(f.ravel(), np.repeat(face_area / 3.0, 3), minlength=n)
+    return _Side(rows, v, mesh_normals(v, f), graph, np.unique(edges[uses == 1]), mass)
+
+
+def _disc_areas(side: _Side, rows: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(len(rows), len(radii)): the area of the geodesic disc of each radius about each row,
+    over a flat disc's (π r²). A disc that stays off the boundary is the same on a part as
+    on the whole, and how its area grows tells a thin limb from a broad back."""
+    g = dijkstra(side.graph, indices=rows, limit=float(radii[-1]) * 1.01)
+    return np.stack([(side.mass[None] * (g <= r)).sum(1) / (np.pi * r * r) for r in radii], 1)
+
+
+def _boundary_distance(side: _Side) -> np.ndarray:
+    """Distance along the surface to the nearest boundary vertex (infinite on a closed mesh)."""
+    if len(side.boundary) == 0:
+        return np.full(len(side.points), np.inf)
+    return dijkstra(side.graph, indices=side.boundary, min_only=True)
+
+
+def _geodesic(side: _Side, rows: np.ndarray) -> np.ndarray:
+    """(len(rows), n) distances along the surface from each of ``rows`` to every vertex."""
+    return dijkstra(side.graph, indices=np.atleast_1d(rows))
+
+
+def _has_boundary(faces: np.ndarray) -> bool:
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
+    return bool((np.unique(edges, axis=0, return_counts=True)[1] == 1).any())
+
+
+def _area(vertices: np.ndarray, faces: np.ndarray) -> float:
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces)
+    return float(0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]],
+                                               v[f[:, 2]] - v[f[:, 0]]), axis=1).sum())
