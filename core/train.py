@@ -323,15 +323,15 @@ def fit_landing(model: ShapeModel, pairs: list[PairData]) -> dict[int, PairLandi
         rows = landing.subsample(len(pair.match_source), seed=pair.index)
         # Estimated matches against a bare cloud or scan are not landed on (``landed_on``):
         # a match's target is then a noisy sample, some are wrong, and the flow, which fits
-        # them all at once, is the better guess. Nor are a whole's estimated anchors on a part
-        # of it (13k partial pair d, 120 s, a first version of the anchors: its source ended
-        # 7.00 cm from its truth with landing, 4.67 cm by the flow; a few anchors are 5-10%
-        # of the diameter off).
-        # Measured the same hour (13k, a 0→1, 120 s, seed 1): two clouds
-        # carried 1.21× linear interpolation's error with landing and 1.19× without, 5.70
-        # against 5.54 cm at key 1; a template mesh against a cloud 1.69× against 1.42×,
-        # 14.4 against 10.0 cm. Between two meshes they are vertex to vertex and nearly all
-        # right, and landing helps (the pair's source 2.68 cm off at key 1, the flow 5.06).
+        # them all at once, is the better guess. Measured the same hour (13k, a 0→1, 120 s,
+        # seed 1): two clouds carried 1.21× linear interpolation's error with landing and
+        # 1.19× without, 5.70 against 5.54 cm at key 1; a template mesh against a cloud
+        # 1.69× against 1.42×, 14.4 against 10.0 cm. Between two meshes they are vertex to
+        # vertex and nearly all right, and landing helps (the pair's source 2.68 cm off at
+        # key 1, the flow 5.06). A whole's estimated anchors on a part of it are not landed
+        # on either: a few are 5-10% of the diameter off (13k partial pair d, 120 s, a first
+        # version of the anchors: the source ended 7.00 cm from its truth with landing,
+        # 4.67 cm by the flow).
         if len(rows) == 0 or not pair.landed_on:
             continue
         src, tgt = pair.match_source[rows], pair.match_target[rows]
