@@ -30,7 +30,7 @@ confidence. Mesh pairs only (the distances are shortest paths along edges).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -85,6 +85,9 @@ class _Side:
     graph: sp.csr_matrix  # edges weighted by their length
     boundary: np.ndarray  # vertices on an edge of one face only
     mass: np.ndarray      # a third of the area of the faces round each vertex
+    # Distances from a vertex to every other, kept once computed: refining and growing ask
+    # again for the anchors that did not move (most of them; 15 of 34 s went to repeats).
+    known: dict[int, np.ndarray] = field(default_factory=dict)
 
 
 def is_partial_pair(source: Keyframe, target: Keyframe) -> bool:
@@ -319,7 +322,11 @@ def _boundary_distance(side: _Side) -> np.ndarray:
 
 def _geodesic(side: _Side, rows: np.ndarray) -> np.ndarray:
     """(len(rows), n) distances along the surface from each of ``rows`` to every vertex."""
-    return dijkstra(side.graph, indices=np.atleast_1d(rows))
+    rows = np.atleast_1d(rows)
+    new = np.unique([r for r in rows.tolist() if r not in side.known])
+    if len(new):
+        side.known.update(zip(new.tolist(), dijkstra(side.graph, indices=new)))
+    return np.stack([side.known[r] for r in rows.tolist()])
 
 
 def _has_boundary(faces: np.ndarray) -> bool:
