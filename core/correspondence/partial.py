@@ -38,6 +38,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from ..keyframes import Keyframe, PairCorrespondence
+from ..metrics import surface_area
 from .orientation import tangent_det_sign
 from .spectral import matching_input
 from .surface import mesh_normals
@@ -95,7 +96,7 @@ def is_partial_pair(source: Keyframe, target: Keyframe) -> bool:
     the pairs ``partial_match`` is for."""
     if not (source.is_mesh and target.is_mesh):
         return False
-    areas = [_area(kf.vertices, kf.faces) for kf in (source, target)]
+    areas = [surface_area(kf.vertices, kf.faces) for kf in (source, target)]
     smaller = (source, target)[int(np.argmin(areas))]
     return min(areas) < MAX_AREA_RATIO * max(areas) and _has_boundary(np.asarray(smaller.faces))
 
@@ -108,7 +109,7 @@ def partial_match(source: Keyframe, target: Keyframe,
     and the surfaces' handedness."""
     rng = np.random.default_rng(0)
     kfs = [matching_input(kf, options.working_size, rng) for kf in (source, target)]
-    areas = [_area(kf.vertices, kf.faces) for kf, _ in kfs]
+    areas = [surface_area(kf.vertices, kf.faces) for kf, _ in kfs]
     part_is_source = areas[0] < areas[1]
     scale = np.sqrt(max(areas))
     sides = [_side(kf, rows, scale) for kf, rows in kfs]
@@ -293,8 +294,7 @@ def _handedness(part: _Side, whole: _Side, on_part: np.ndarray, on_whole: np.nda
 def _side(kf: Keyframe, rows: np.ndarray, scale: float) -> _Side:
     v = np.asarray(kf.vertices, np.float64) / scale
     f = np.asarray(kf.faces)
-    edges, uses = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]),
-                                    1), axis=0, return_counts=True)
+    edges, uses = _edges(f)
     w = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
     n = len(v)
     graph = sp.coo_matrix((np.r_[w, w], (np.r_[edges[:, 0], edges[:, 1]],
@@ -330,12 +330,10 @@ def _geodesic(side: _Side, rows: np.ndarray) -> np.ndarray:
 
 
 def _has_boundary(faces: np.ndarray) -> bool:
+    return bool((_edges(faces)[1] == 1).any())
+
+
+def _edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each edge once (sorted vertex pair) and how many faces use it (1: on the boundary)."""
     edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
-    return bool((np.unique(edges, axis=0, return_counts=True)[1] == 1).any())
-
-
-def _area(vertices: np.ndarray, faces: np.ndarray) -> float:
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces)
-    return float(0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]],
-                                               v[f[:, 2]] - v[f[:, 0]]), axis=1).sum())
+    return np.unique(edges, axis=0, return_counts=True)
