@@ -12,7 +12,7 @@ For every pair and input kind it runs the spectral matcher behind
 markdown table: mean geodesic error / √area and the share of points within 5% of the
 target's diameter, both for the dense map (every source point) and for the matches the
 estimator kept (and their mean geodesic error in cm), plus the number kept (or "refused" when
-too few pass its checks to be trusted; a whole mesh against a part of one that the spectral
+too few pass its checks to be trusted; a whole shape against a part of one that the spectral
 matcher refuses gets the anchors of ``core.correspondence.partial`` as its kept matches, the
 dense column staying the spectral map's), the map's agreement with the learned embedding's own
 map (pairs that are not two meshes; below ``SpectralOptions.min_agreement`` the pair is
@@ -127,8 +127,6 @@ def _side(data: Path, pair: str, kind: str, side: int, name: str, mesh: trimesh.
         return Keyframe(np.asarray(mesh.vertices), np.asarray(mesh.faces)), \
             np.arange(len(mesh.vertices))
     if kind == "pc":
-        if pair == "d":
-            return None
         if PAIRS[pair][0] == "a_motion":  # the shipped independent samples
             base = data / "a_motion"
             g = np.load(base / f"{name}_pc_gt.npz")

@@ -48,7 +48,7 @@ class PairData:
     # Estimated matches with a bare cloud get coverage matches during training where they
     # leave the target uncovered (``coverage.coverage_matches``); None until the first check.
     estimated: bool = False
-    partial: bool = False     # a whole mesh against a part of one (``partial.is_partial_pair``)
+    partial: bool = False     # a whole against a part of it (``partial.is_partial_pair``)
     cover_source: Tensor | None = None    # (C, 3)
     cover_target: Tensor | None = None    # (C, 3)
 

@@ -3,11 +3,12 @@
 ``estimate_correspondence`` is what training calls for a pair that came without matches:
 the spectral matcher (``spectral``) for meshes and point clouds, which handles articulation
 and left/right symmetry; the rigid matcher (``rigid``) only when the spectral one cannot run
-(too few points for a basis). A mesh pair the spectral matcher refuses, one of them a part
-of the other (``partial.is_partial_pair``), is matched again by geodesically consistent
-anchors (``partial``). An estimate that keeps too few matches is never replaced by a
-guess: ``resolve_correspondences`` trains that pair without matches and says why (the
-default), or refuses the sequence (``UnreliableMatches``) when the caller asked for that.
+(too few points for a basis). A pair the spectral matcher refuses, one of them a part of
+the other (``partial.is_partial_pair``; meshes, clouds or one of each), is matched again by
+geodesically consistent anchors (``partial``). An estimate that keeps too few matches is
+never replaced by a guess: ``resolve_correspondences`` trains that pair without matches and
+says why (the default), or refuses the sequence (``UnreliableMatches``) when the caller
+asked for that.
 """
 
 from __future__ import annotations

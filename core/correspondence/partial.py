@@ -25,7 +25,12 @@ distances to within 0.3% of the diameter at the median). So:
    outward normals (``orientation``), and the larger set that keeps it wins.
 
 The anchors are the matches: sparse, and each with how well its distances agree as its
-confidence. Mesh pairs only (the distances are shortest paths along edges).
+confidence. Distances are shortest paths along a mesh's edges, or along a bare cloud's
+tangent graph (the edges of its point-cloud Laplacian that stay in the tangent plane), so a
+whole mesh or cloud can be matched against a cut mesh or cloud. A cloud's rim is found from
+the gaps between its points' neighbours (``cloud_boundary``). Where a cloud's limbs touch
+(two thighs, an arm at the side), its graph joins them and the distances no longer agree:
+such pairs are refused (the body's partial pair d as clouds, docs/method.md).
 """
 
 from __future__ import annotations
@@ -33,18 +38,34 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import robust_laplacian
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
+from scipy.special import expit as _expit
 from scipy.spatial import cKDTree
 
 from ..keyframes import Keyframe, PairCorrespondence
 from ..metrics import surface_area
 from .orientation import tangent_det_sign
 from .spectral import matching_input
-from .surface import mesh_normals
+from .surface import LAPLACIAN_NEIGHBOURS, mesh_normals, point_cloud_operators, point_normals
 
-# Two meshes whose areas differ less than this are two whole shapes, not a part and a whole.
+# Two shapes whose areas differ less than this are two whole shapes, not a part and a whole.
 MAX_AREA_RATIO = 0.95
+# A cloud's rim (``cloud_boundary``): the widest angular gap between a point's neighbours in
+# its tangent plane, and how many of its closest neighbours must be flagged too.
+BOUNDARY_NEIGHBOURS = 40
+BOUNDARY_GAP = 0.5 * np.pi
+BOUNDARY_CLOSE = 8
+BOUNDARY_RUN = 2
+# A cloud is open with at least this many rim points per √(its points).
+RIM_SHARE = 0.5
+# A disc's rim fades over this share of a point spacing (``_disc_areas``).
+DISC_FADE = 0.5
+# A second map with at least this share of the first's anchors makes the pair ambiguous.
+AMBIGUOUS = 0.5
+# Points a cloud's area is estimated from.
+AREA_SAMPLE = 3_000
 
 
 @dataclass(frozen=True)
@@ -55,9 +76,10 @@ class PartialOptions:
     candidates: int = 8           # images per query, by descriptor
     pool: int = 2500              # whole vertices the candidates are drawn from
     radii: int = 7                # geodesic discs per point, whose areas describe it
-    sigma: float = 0.01           # × diameter: distance disagreement the affinity tolerates
+    smallest_disc: float = 0.06   # × diameter: the smallest disc's radius
+    sigma: float = 0.02           # × diameter: distance disagreement the affinity tolerates
     pair_range: tuple[float, float] = (0.08, 0.5)  # × diameter: distances compared
-    prune: float = 0.01           # × diameter: anchors disagreeing more are dropped
+    prune: float = 0.02           # × diameter: anchors disagreeing more are dropped
     accept: float = 0.01          # × diameter: a query joins below this disagreement
     disc: float = 0.06            # × diameter: how far an image may move when refined
     rounds: int = 5
@@ -78,41 +100,46 @@ class PartialMatch:
 
 @dataclass
 class _Side:
-    """One mesh on the pair's common scale: its edge graph, vertex areas and normals."""
+    """One shape on the pair's common scale: its graph, point areas and normals."""
 
-    rows: np.ndarray      # input vertex of each working vertex
+    rows: np.ndarray      # input point of each working point
     points: np.ndarray
     normals: np.ndarray
     graph: sp.csr_matrix  # edges weighted by their length
-    boundary: np.ndarray  # vertices on an edge of one face only
-    mass: np.ndarray      # a third of the area of the faces round each vertex
+    boundary: np.ndarray  # on an edge of one face only, or on a cloud's rim
+    mass: np.ndarray      # the area round each point (a third of its faces', or lumped)
     # Distances from a vertex to every other, kept once computed: refining and growing ask
     # again for the anchors that did not move (most of them; 15 of 34 s went to repeats).
     known: dict[int, np.ndarray] = field(default_factory=dict)
 
 
 def is_partial_pair(source: Keyframe, target: Keyframe) -> bool:
-    """Two meshes, the smaller clearly so (``MAX_AREA_RATIO``) and open (it has a boundary):
-    the pairs ``partial_match`` is for."""
-    if not (source.is_mesh and target.is_mesh):
-        return False
-    areas = [surface_area(kf.vertices, kf.faces) for kf in (source, target)]
+    """The smaller shape clearly so (``MAX_AREA_RATIO``) and open (a mesh with a boundary
+    edge, a cloud with a rim): the pairs ``partial_match`` is for. Meshes, clouds or one of
+    each."""
+    areas = [_area(kf) for kf in (source, target)]
     smaller = (source, target)[int(np.argmin(areas))]
-    return min(areas) < MAX_AREA_RATIO * max(areas) and _has_boundary(np.asarray(smaller.faces))
+    if not min(areas) < MAX_AREA_RATIO * max(areas):
+        return False
+    if smaller.is_mesh:
+        return _has_boundary(np.asarray(smaller.faces))
+    rim = cloud_boundary(smaller.vertices, point_normals(smaller.vertices, smaller.normals))
+    # A cut's rim is a line of points (about √n of them); a closed cloud's stray flags are few.
+    return len(rim) >= RIM_SHARE * np.sqrt(len(smaller.vertices))
 
 
 def partial_match(source: Keyframe, target: Keyframe,
                   options: PartialOptions = PartialOptions()) -> PartialMatch:
-    """Anchors between two meshes one of which is a part of the other (the smaller in area).
+    """Anchors between two shapes one of which is a part of the other (the smaller in area).
 
     Refused (no matches) when no set of ``options.min_anchors`` anchors keeps its distances
     and the surfaces' handedness."""
     rng = np.random.default_rng(0)
     kfs = [matching_input(kf, options.working_size, rng) for kf in (source, target)]
-    areas = [surface_area(kf.vertices, kf.faces) for kf, _ in kfs]
+    sides = [_side(kf, rows) for kf, rows in kfs]
+    areas = [float(side.mass.sum()) for side in sides]
     part_is_source = areas[0] < areas[1]
-    scale = np.sqrt(max(areas))
-    sides = [_side(kf, rows, scale) for kf, rows in kfs]
+    sides = [_scaled(side, np.sqrt(max(areas))) for side in sides]
     part, whole = (sides[0], sides[1]) if part_is_source else (sides[1], sides[0])
     ratio = min(areas) / max(areas)
     diameter = float(np.linalg.norm(np.ptp(whole.points, axis=0)))
@@ -133,6 +160,19 @@ def partial_match(source: Keyframe, target: Keyframe,
     return PartialMatch(corr, handed, float(np.median(residual) / diameter), ratio)
 
 
+def _area(kf: Keyframe) -> float:
+    """A mesh's area, or a cloud's estimated from a subsample's lumped point areas (the
+    total does not depend on how many points share it)."""
+    if kf.is_mesh:
+        return surface_area(kf.vertices, kf.faces)
+    v = np.asarray(kf.vertices, np.float64)
+    if len(v) > AREA_SAMPLE:
+        v = v[np.random.default_rng(0).choice(len(v), AREA_SAMPLE, replace=False)]
+    mass = robust_laplacian.point_cloud_laplacian(np.ascontiguousarray(v),
+                                                  n_neighbors=LAPLACIAN_NEIGHBOURS)[1]
+    return float(mass.diagonal().sum())
+
+
 def _anchors(part: _Side, whole: _Side, diameter: float, options: PartialOptions
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
     """Anchor rows on the part and the whole, their disagreement and their handedness."""
@@ -147,7 +187,8 @@ def _anchors(part: _Side, whole: _Side, diameter: float, options: PartialOptions
     pool = np.sort(rng.choice(len(whole.points), min(options.pool, len(whole.points)),
                               replace=False))
     # Discs no wider than the queries' distance to the boundary: each lies whole on the part.
-    radii = diameter * np.linspace(0.02, 0.93 * options.inner, options.radii)
+    radii = diameter * np.linspace(options.smallest_disc, 0.93 * options.inner,
+                                   options.radii)
     d_part, d_whole = _disc_areas(part, queries, radii), _disc_areas(whole, pool, radii)
     candidates = pool[cKDTree(d_whole).query(d_part, options.candidates)[1]]
     g_part = _geodesic(part, queries)          # (queries, part)
@@ -155,9 +196,9 @@ def _anchors(part: _Side, whole: _Side, diameter: float, options: PartialOptions
     g_cand = _geodesic(whole, cand_rows)       # (candidates, whole)
     at = np.searchsorted(cand_rows, candidates)  # candidate → its g_cand row
 
-    best = None
+    found = []
     taken = np.zeros(candidates.size, bool)
-    for _ in range(2):  # a set and, with its assignments taken out, its mirror image
+    for _ in range(3):  # a map, its mirror image, and any other map as consistent
         seed = _consistent_set(g_part[:, queries], g_cand, candidates, at, taken, diameter,
                                options)
         if seed is None:
@@ -170,10 +211,30 @@ def _anchors(part: _Side, whole: _Side, diameter: float, options: PartialOptions
                       diameter, options)
         if grown is None:
             continue
-        handed = _handedness(part, whole, grown[0], grown[1])
-        if handed >= 0.5 and (best is None or len(grown[0]) > len(best[0])):
-            best = (*grown, handed)
-    return best
+        # Out with every assignment this map makes, so that the next set is another map and
+        # not this one again from neighbouring candidates.
+        taken |= _of_map(grown[0], grown[1], queries, g_part, candidates, at, g_cand,
+                         options.disc * diameter)
+        found.append((*grown, _handedness(part, whole, grown[0], grown[1])))
+    handed = sorted((f for f in found if f[3] >= 0.5), key=lambda f: -len(f[0]))
+    # Two different maps that both keep distances and handedness: a symmetry of the shape
+    # (a half turn of a front/back symmetric figure) that nothing here can resolve.
+    if not handed or (len(handed) > 1 and len(handed[1][0]) >= AMBIGUOUS * len(handed[0][0])):
+        return None
+    return handed[0]
+
+
+def _of_map(on_part: np.ndarray, on_whole: np.ndarray, queries: np.ndarray,
+            g_part: np.ndarray, candidates: np.ndarray, at: np.ndarray, g_cand: np.ndarray,
+            slack: float) -> np.ndarray:
+    """Flat mask over ``candidates``: the assignments a map (its anchors) already makes. A
+    query's image lies about as far from the image of its nearest anchor as the query lies
+    from that anchor."""
+    to_anchor = g_part[:, on_part]                      # (queries, anchors)
+    nearest = np.argmin(to_anchor, axis=1)
+    reach = to_anchor[np.arange(len(queries)), nearest] + slack
+    image = on_whole[nearest]
+    return (g_cand[at, image[:, None]] < reach[:, None]).ravel()
 
 
 def _consistent_set(g_part: np.ndarray, g_cand: np.ndarray, candidates: np.ndarray,
@@ -244,7 +305,7 @@ def _grow(part: _Side, whole: _Side, queries: np.ndarray, g_part: np.ndarray,
             use = d < hi * diameter
             if use.sum() < 4:
                 continue
-            gap = np.median(np.abs(d[use, None] - from_anchor[use][:, discs[q]]), axis=0)
+            gap = np.median(np.abs(d[use, None] - from_anchor[np.ix_(use, discs[q])]), axis=0)
             if gap.min() < options.accept * diameter:
                 joined_p.append(row)
                 joined_w.append(discs[q][np.argmin(gap)])
@@ -270,8 +331,8 @@ def _refine(part: _Side, whole: _Side, on_part: np.ndarray, on_whole: np.ndarray
             others = np.nonzero((np.arange(len(on_part)) != i) & (g_part[i] < hi))[0]
             if len(others) < 4:
                 continue
-            gap = np.median(np.abs(g_part[i, others][:, None] - from_anchor[others][:, disc]),
-                            axis=0)
+            gap = np.median(np.abs(g_part[i, others][:, None] -
+                                   from_anchor[np.ix_(others, disc)]), axis=0)
             moved[i] = disc[np.argmin(gap)]
             residual[i] = gap.min()
         if np.array_equal(moved, on_whole):
@@ -291,26 +352,71 @@ def _handedness(part: _Side, whole: _Side, on_part: np.ndarray, on_whole: np.nda
     return float(np.mean(signs > 0))
 
 
-def _side(kf: Keyframe, rows: np.ndarray, scale: float) -> _Side:
-    v = np.asarray(kf.vertices, np.float64) / scale
-    f = np.asarray(kf.faces)
-    edges, uses = _edges(f)
+def _side(kf: Keyframe, rows: np.ndarray) -> _Side:
+    """A mesh's edge graph, or a cloud's tangent graph (the edges of its point-cloud
+    Laplacian that stay in the tangent plane; limbs in contact stay joined)."""
+    v = np.asarray(kf.vertices, np.float64)
+    if kf.is_mesh:
+        f = np.asarray(kf.faces)
+        edges, uses = _edges(f)
+        normals = mesh_normals(v, f)
+        face_area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]],
+                                                  v[f[:, 2]] - v[f[:, 0]]), axis=1)
+        mass = np.bincount(f.ravel(), np.repeat(face_area / 3.0, 3), minlength=len(v))
+        boundary = np.unique(edges[uses == 1])
+    else:
+        normals = point_normals(v, kf.normals)
+        lap, mass = point_cloud_operators(v, normals, "keyframe")
+        upper = sp.triu(lap, k=1).tocoo()
+        edges = np.c_[upper.row, upper.col]
+        boundary = cloud_boundary(v, normals)
     w = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
     n = len(v)
     graph = sp.coo_matrix((np.r_[w, w], (np.r_[edges[:, 0], edges[:, 1]],
                                          np.r_[edges[:, 1], edges[:, 0]])), (n, n)).tocsr()
-    face_area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
-                                     axis=1)
-    mass = np.bincount(f.ravel(), np.repeat(face_area / 3.0, 3), minlength=n)
-    return _Side(rows, v, mesh_normals(v, f), graph, np.unique(edges[uses == 1]), mass)
+    return _Side(rows, v, normals, graph, boundary, mass)
+
+
+def _scaled(side: _Side, scale: float) -> _Side:
+    return _Side(side.rows, side.points / scale, side.normals, side.graph / scale,
+                 side.boundary, side.mass / scale ** 2)
+
+
+def cloud_boundary(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Points of a cloud on the rim of a hole or a cut: seen from the tangent plane, their
+    neighbours leave a gap wider than ``BOUNDARY_GAP``. Inside a surface such a gap is rare
+    and lone; a rim is a line of them, so a point is kept only with ``BOUNDARY_RUN`` flagged
+    points among its nearest neighbours."""
+    v = np.asarray(points, np.float64)
+    idx = cKDTree(v).query(v, BOUNDARY_NEIGHBOURS + 1)[1][:, 1:]
+    n = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(n, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(n, e1)
+    off = v[idx] - v[:, None]
+    angle = np.sort(np.arctan2(np.einsum("nkj,nj->nk", off, e2),
+                               np.einsum("nkj,nj->nk", off, e1)), axis=1)
+    gaps = np.diff(np.c_[angle, angle[:, :1] + 2 * np.pi], axis=1)
+    flagged = gaps.max(1) > BOUNDARY_GAP
+    run = flagged[idx[:, :BOUNDARY_CLOSE]].sum(1)
+    return np.nonzero(flagged & (run >= BOUNDARY_RUN))[0]
 
 
 def _disc_areas(side: _Side, rows: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """(len(rows), len(radii)): the area of the geodesic disc of each radius about each row,
     over a flat disc's (π r²). A disc that stays off the boundary is the same on a part as
-    on the whole, and how its area grows tells a thin limb from a broad back."""
-    g = dijkstra(side.graph, indices=rows, limit=float(radii[-1]) * 1.01)
-    return np.stack([(side.mass[None] * (g <= r)).sum(1) / (np.pi * r * r) for r in radii], 1)
+    on the whole, and how its area grows tells a thin limb from a broad back. Points count
+    in full well inside a disc and fade out over about half a point spacing at its rim, so
+    that two samplings of one surface give the same areas (counted all-or-nothing, a
+    cloud's discs differed enough that only 43% of a bumpy blob's queries had a right
+    candidate, against 53% so)."""
+    g = dijkstra(side.graph, indices=rows, limit=float(radii[-1]) * 1.2)
+    row, col = np.nonzero(np.isfinite(g))  # the rest is beyond every disc
+    dist, mass = g[row, col], side.mass[col]
+    fade = DISC_FADE * np.sqrt(side.mass.mean())
+    return np.stack([np.bincount(row, mass * _expit((r - dist) / fade), len(rows)) /
+                     (np.pi * r * r) for r in radii], 1)
 
 
 def _boundary_distance(side: _Side) -> np.ndarray:

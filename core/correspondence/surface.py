@@ -58,8 +58,8 @@ def build_surface(kf: Keyframe, n_eigen: int, name: str) -> Surface:
         lap, mass = laplacian_and_mass(v, kf.faces, name)
         normals = mesh_normals(v, kf.faces)
     else:
-        normals = _point_normals(v, kf.normals)
-        lap, mass = _point_operators(v, normals, name)
+        normals = point_normals(v, kf.normals)
+        lap, mass = point_cloud_operators(v, normals, name)
     area = float(mass.sum())
     if not area > 0:
         raise InvalidInput(f"{name}: the surface has no area")
@@ -103,13 +103,15 @@ def mesh_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return _unit(n)
 
 
-def _point_normals(v: np.ndarray, given: np.ndarray | None) -> np.ndarray:
+def point_normals(v: np.ndarray, given: np.ndarray | None) -> np.ndarray:
+    """A cloud's given normals made unit, or oriented estimates where none are given."""
     return _unit(np.asarray(given, np.float64)) if given is not None else \
         oriented_normals(v, NEIGHBOURS)
 
 
-def _point_operators(v: np.ndarray, normals: np.ndarray,
-                     name: str) -> tuple[sp.csr_matrix, np.ndarray]:
+def point_cloud_operators(v: np.ndarray, normals: np.ndarray,
+                          name: str) -> tuple[sp.csr_matrix, np.ndarray]:
+    """A cloud's Laplacian over its tangent edges only, and each point's lumped area."""
     lap, m = robust_laplacian.point_cloud_laplacian(np.ascontiguousarray(v),
                                                     n_neighbors=LAPLACIAN_NEIGHBOURS)
     lap = sp.coo_matrix(lap)
