@@ -102,9 +102,13 @@ def prepare(sequence: Sequence, cfg: TrainConfig,
     pools = [surface_pool(kf, cfg.pool_size, cfg.near_knn, rng) for kf in normed]
     # Measured on bare clouds (docs/method.md, *Matches drawn evenly*); on given matches,
     # spread as the client chose, it lost on one seed of two.
+    estimated = [c is None for c in given.correspondences]
+    # Whether a pair is a whole against a part matters only for estimated matches (their
+    # anchors are not landed on), and costs a cloud pair a third of a second: asked only there.
     pairs = [pair_data(i, normed[i], normed[i + 1], pools[i], pools[i + 1], c,
-                       estimated=given.correspondences[i] is None,
-                       partial=is_partial_pair(seq.keyframes[i], seq.keyframes[i + 1]))
+                       estimated=estimated[i],
+                       partial=estimated[i] and is_partial_pair(seq.keyframes[i],
+                                                                seq.keyframes[i + 1]))
              for i, c in enumerate(seq.correspondences)]
     pts = np.concatenate([kf.vertices for kf in normed])
     lo = torch.tensor(pts.min(0) - cfg.box_margin, dtype=torch.float32)
