@@ -13,7 +13,8 @@ whole mesh against one cut by a plane (a partial shape). ``spectral_match`` matc
 service does with the gate off; canonical positions (of the nearest of a dense surface sample)
 say which kept matches are right (within 5% of the reference figure's diameter). Printed:
 every pair's kept share and how right its kept matches are, then, per candidate threshold,
-how many pairs it lets through and how right their matches are.
+how many pairs it lets through and how right their matches are, alone and with the cap on
+the map's area distortion that two meshes also get (``SpectralOptions.max_area_distortion``).
 """
 
 from __future__ import annotations
@@ -89,17 +90,21 @@ def main(argv: list[str] | None = None) -> None:
         right = np.linalg.norm(a[2][c.source] - b[2][c.target], axis=1) < 0.05 * DIAMETER
         dense = np.linalg.norm(a[2][m.source_rows] - b[2][m.dense], axis=1) < 0.05 * DIAMETER
         share = len(c) / len(m.source_rows)
-        rows.append((share, float(right.mean()) if len(c) else 0.0, len(c)))
+        rows.append((share, float(right.mean()) if len(c) else 0.0, len(c), m.area_distortion))
         print(f"| {i} | {kind} | {len(a[0])} / {len(b[0])} | {share:.3f} | {rows[-1][1]:.1%} "
               f"| {dense.mean():.1%} | {m.handedness:.3f} | {m.area_distortion:.3f} "
               f"| {m.tear:.4f} |", flush=True)
-    print("\n| min kept share | pairs through | their kept matches right (pooled) | worst pair |")
-    print("|---|---|---|---|")
+    cap = SpectralOptions().max_area_distortion
+    print(f"\n| min kept share | distortion ≤ {cap} too | pairs through "
+          f"| their kept matches right (pooled) | worst pair |")
+    print("|---|---|---|---|---|")
     for t in THRESHOLDS:
-        through = [r for r in rows if r[0] >= t]
-        pooled = sum(r[1] * r[2] for r in through) / max(1, sum(r[2] for r in through))
-        worst = min((r[1] for r in through), default=float("nan"))
-        print(f"| {t:.2f} | {len(through)} of {len(rows)} | {pooled:.1%} | {worst:.1%} |")
+        for capped in (False, True):
+            through = [r for r in rows if r[0] >= t and (not capped or r[3] <= cap)]
+            pooled = sum(r[1] * r[2] for r in through) / max(1, sum(r[2] for r in through))
+            worst = min((r[1] for r in through), default=float("nan"))
+            print(f"| {t:.2f} | {'yes' if capped else 'no'} | {len(through)} of {len(rows)} "
+                  f"| {pooled:.1%} | {worst:.1%} |")
 
 
 if __name__ == "__main__":

@@ -87,6 +87,20 @@ def test_a_bent_posed_pair_is_matched_correctly_by_the_spectral_matcher():
     assert len(c) > 0.2 * len(m.vertices)
     assert np.mean(_correct(m.vertices, c, diameter)) > 0.97
     assert c.confidence.min() > 0 and c.confidence.max() <= 1
+    assert match.two_meshes and match.area_distortion < 0.5 and reliable(match)
+
+
+def test_two_meshes_whose_map_does_not_keep_area_are_refused_and_only_they():
+    n = 1000
+    kept = PairCorrespondence(np.arange(n // 2), np.arange(n // 2))
+    match = spectral.SpectralMatch(kept, np.arange(n), np.arange(n), 0.7, area_distortion=0.9)
+    assert reliable(match)  # a cloud pair: the cap was not calibrated on them
+    match.two_meshes = True
+    with pytest.raises(UnreliableMatches, match=r"far from keeping area \(distortion 0.90\)"):
+        spectral.require_reliable(match)
+    assert reliable(match, SpectralOptions(max_area_distortion=0.95))
+    match.area_distortion = 0.5
+    assert reliable(match)
 
 
 @pytest.mark.parametrize("mesh_side", ["source", "target"])

@@ -10,7 +10,8 @@
    handedness (outward normals, see ``orientation``) is refined on all points.
 4. Every match gets a confidence; matches that fail the cycle test (source → target → source
    lands far away), the descriptor test or the local orientation test are dropped. When
-   fewer than ``min_kept_share`` survive, ``require_reliable`` refuses the pair with a message.
+   fewer than ``min_kept_share`` survive, ``require_reliable`` refuses the pair with a message;
+   it also refuses two meshes whose map is far from keeping area (``max_area_distortion``).
 
 A pair that is not two meshes (bare clouds, scans, a template mesh against a scan) also gets
 the learned canonical positions (``canonical``) as descriptors beside the WKS: a cloud's
@@ -58,6 +59,9 @@ class SpectralOptions:
     cycle_tolerance: float = 0.03   # × diameter: source→target→source may land this far
     descriptor_quantile: float = 0.95  # matches above this descriptor distance are dropped
     min_kept_share: float = 0.1     # fewer kept matches than this share: refuse to guess
+    # Two meshes: a map whose functional map strays further than this from orthogonal is
+    # refused (scripts/calibrate_kept_share.py: procedural pairs only).
+    max_area_distortion: float = 0.82
     # Pairs that are not two meshes: the learned embedding's weight beside the WKS (0: off),
     # and the share of points on which both maps must agree (within agreement_radius × the
     # target's diameter) for the pair to be trusted.
@@ -83,6 +87,8 @@ class SpectralMatch:
     area_distortion: float = 0.0
     # Share of neighbouring input points the dense map sends far apart (``_tear``).
     tear: float = 0.0
+    # Both keyframes are meshes: the only pairs the area-distortion gate was calibrated on.
+    two_meshes: bool = False
 
 
 def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
@@ -108,7 +114,9 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                                 np.arange(len(target.vertices)))
             return _on_rows(_match_pair(source, seen, seed, options),
                             np.arange(len(source.vertices)), rows)
-    return _match_pair(source, target, seed, options)
+    match = _match_pair(source, target, seed, options)
+    match.two_meshes = source.is_mesh and target.is_mesh
+    return match
 
 
 def _match_pair(source: Keyframe, target: Keyframe, seed: int,
@@ -231,8 +239,10 @@ class UnreliableMatches(InvalidInput):
     """The estimated matches of a pair cannot be trusted: too few passed the checks, or (a
     pair with a cloud) the map strays from the learned embedding's."""
 
-    def __init__(self, kept: int, total: int, agreement: float | None = None) -> None:
-        self.kept, self.total, self.agreement = kept, total, agreement
+    def __init__(self, kept: int, total: int, agreement: float | None = None,
+                 distortion: float | None = None) -> None:
+        self.kept, self.total = kept, total
+        self.agreement, self.distortion = agreement, distortion
         super().__init__(
             f"could not estimate reliable correspondences: {self.why}; give some matches "
             f"for this pair, \"same_order\" if the keyframes share a vertex order, or "
@@ -240,6 +250,9 @@ class UnreliableMatches(InvalidInput):
 
     @property
     def why(self) -> str:
+        if self.distortion is not None:
+            return (f"the map is far from keeping area (distortion {self.distortion:.2f}), as "
+                    f"between two different shapes rather than two poses of one")
         if self.agreement is not None:
             return (f"the map and the learned embedding agree on only {self.agreement:.0%} of "
                     f"the points")
@@ -250,11 +263,17 @@ def require_reliable(match: SpectralMatch, options: SpectralOptions = SpectralOp
     """Refuse a match whose kept share is below ``options.min_kept_share``.
 
     Measured: below that share the kept matches are mostly wrong (bare point clouds, partial
-    scans), and wrong matches drag the velocity field; better to say so.
+    scans), and wrong matches drag the velocity field; better to say so. Two meshes are also
+    refused where the map is far from keeping area (``options.max_area_distortion``): on
+    procedural pairs the kept share let maps of two different figures through with 3.9% and
+    18.1% of their matches right, at distortions of 0.85 and 0.88, while every right map
+    (74% or more) stayed at 0.80 or below.
     """
     kept, total = len(match.correspondence), len(match.source_rows)
     if kept < max(4, options.min_kept_share * total):
         raise UnreliableMatches(kept, total)
+    if match.two_meshes and match.area_distortion > options.max_area_distortion:
+        raise UnreliableMatches(kept, total, distortion=match.area_distortion)
     if match.agreement is not None and match.agreement < options.min_agreement:
         raise UnreliableMatches(kept, total, match.agreement)
 
