@@ -236,8 +236,9 @@ def _with_normals(kf: Keyframe) -> Keyframe:
 
 
 class UnreliableMatches(InvalidInput):
-    """The estimated matches of a pair cannot be trusted: too few passed the checks, or (a
-    pair with a cloud) the map strays from the learned embedding's."""
+    """The estimated matches of a pair cannot be trusted: too few passed the checks, (two
+    meshes) the map is far from keeping area, or (a pair with a cloud) the map strays from
+    the learned embedding's."""
 
     def __init__(self, kept: int, total: int, agreement: float | None = None,
                  distortion: float | None = None) -> None:
