@@ -105,7 +105,23 @@ def test_the_mesh_gate_calibration_cuts_meshes_cleanly_and_scores_a_pair(capsys)
     assert gap.max() == 0.0 and np.array_equal(cut_c, canonical[rows])
     cal.main(["--pairs", "1", "--spacing", "0.03", "--kinds", "whole"])
     out = capsys.readouterr().out
-    assert "| 0 | whole |" in out and "| 0.00 | 1 of 1 |" in out
+    assert "| 0 | whole |" in out and "| 0.00 | no | 1 of 1 |" in out
+    assert "| 0.00 | yes |" in out  # the same pairs behind the two-mesh distortion cap
+
+
+def test_the_partial_calibration_matches_a_cut_pair_as_the_service_does_and_tallies_it(capsys):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import calibrate_partial as cal
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    cal.main(["--pairs", "1", "--inputs", "mesh", "--spacing", "0.03", "--seed", "7"])
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("| 0 | mesh | one |"))
+    assert row.split("|")[5].strip() in ("spectral map", "anchors", "refused",
+                                         "refused (anchors too)")
+    (tally,) = [line for line in out.splitlines() if line.startswith("| mesh | one |")]
+    assert sum(int(c) for c in tally.strip("|").split("|")[2:]) == 1  # the one pair, once
 
 
 def test_two_poses_of_a_figure_are_matched_through_canonical_positions():
