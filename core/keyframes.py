@@ -59,7 +59,7 @@ class Keyframe:
             f = f.astype(np.int64)
             if f.min() < 0 or f.max() >= len(v):
                 raise InvalidInput(f"{name}: faces index vertices outside 0..{len(v) - 1}")
-            areas = _triangle_areas(v, f)
+            areas = triangle_areas(v, f)
             if float(areas.sum()) <= 0.0:
                 raise InvalidInput(f"{name}: every face has zero area")
             faces = f
@@ -209,6 +209,7 @@ class Normalisation:
         return np.asarray(x, np.float64) / self.scale + self.centre
 
 
-def _triangle_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+def triangle_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """The area of each triangle of faces ``f`` over vertices ``v``."""
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)

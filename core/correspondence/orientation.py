@@ -26,13 +26,13 @@ def local_orientation(src: Surface, tgt: Surface, p: np.ndarray,
 
 def tangent_det_sign(d_src: np.ndarray, d_tgt: np.ndarray, n_src: np.ndarray,
                       n_tgt: np.ndarray) -> np.ndarray:
-    a = np.einsum("mkc,mcj->mkj", d_src, _tangent_frame(n_src))  # (m, k, 2)
-    b = np.einsum("mkc,mcj->mkj", d_tgt, _tangent_frame(n_tgt))
+    a = np.einsum("mkc,mcj->mkj", d_src, tangent_frame(n_src))  # (m, k, 2)
+    b = np.einsum("mkc,mcj->mkj", d_tgt, tangent_frame(n_tgt))
     # Least-squares J with b ≈ a Jᵀ; det J = det(aᵀb) / det(aᵀa), and det(aᵀa) > 0.
     return np.sign(np.linalg.det(np.einsum("mki,mkj->mij", a, b)))
 
 
-def _tangent_frame(n: np.ndarray) -> np.ndarray:
+def tangent_frame(n: np.ndarray) -> np.ndarray:
     """(m, 3, 2) right-handed tangent basis (u, v) with u × v = n."""
     helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     u = np.cross(n, helper)

@@ -38,17 +38,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import robust_laplacian
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 from scipy.special import expit as _expit
 from scipy.spatial import cKDTree
 
-from ..keyframes import Keyframe, PairCorrespondence
+from ..keyframes import Keyframe, PairCorrespondence, triangle_areas
 from ..metrics import surface_area
-from .orientation import tangent_det_sign
+from .orientation import tangent_det_sign, tangent_frame
 from .spectral import matching_input
-from .surface import LAPLACIAN_NEIGHBOURS, mesh_normals, point_cloud_operators, point_normals
+from .surface import cloud_laplacian, mesh_normals, point_cloud_operators, point_normals
 
 # Two shapes whose areas differ less than this are two whole shapes, not a part and a whole.
 MAX_AREA_RATIO = 0.95
@@ -168,9 +167,7 @@ def _area(kf: Keyframe) -> float:
     v = np.asarray(kf.vertices, np.float64)
     if len(v) > AREA_SAMPLE:
         v = v[np.random.default_rng(0).choice(len(v), AREA_SAMPLE, replace=False)]
-    mass = robust_laplacian.point_cloud_laplacian(np.ascontiguousarray(v),
-                                                  n_neighbors=LAPLACIAN_NEIGHBOURS)[1]
-    return float(mass.diagonal().sum())
+    return float(cloud_laplacian(v)[1].diagonal().sum())
 
 
 def _anchors(part: _Side, whole: _Side, diameter: float, options: PartialOptions
@@ -360,9 +357,8 @@ def _side(kf: Keyframe, rows: np.ndarray) -> _Side:
         f = np.asarray(kf.faces)
         edges, uses = _edges(f)
         normals = mesh_normals(v, f)
-        face_area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]],
-                                                  v[f[:, 2]] - v[f[:, 0]]), axis=1)
-        mass = np.bincount(f.ravel(), np.repeat(face_area / 3.0, 3), minlength=len(v))
+        mass = np.bincount(f.ravel(), np.repeat(triangle_areas(v, f) / 3.0, 3),
+                           minlength=len(v))
         boundary = np.unique(edges[uses == 1])
     else:
         normals = point_normals(v, kf.normals)
@@ -390,13 +386,10 @@ def cloud_boundary(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     v = np.asarray(points, np.float64)
     idx = cKDTree(v).query(v, BOUNDARY_NEIGHBOURS + 1)[1][:, 1:]
     n = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    e1 = np.cross(n, helper)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(n, e1)
+    frame = tangent_frame(n)                                  # (n, 3, 2)
     off = v[idx] - v[:, None]
-    angle = np.sort(np.arctan2(np.einsum("nkj,nj->nk", off, e2),
-                               np.einsum("nkj,nj->nk", off, e1)), axis=1)
+    angle = np.sort(np.arctan2(np.einsum("nkj,nj->nk", off, frame[..., 1]),
+                               np.einsum("nkj,nj->nk", off, frame[..., 0])), axis=1)
     gaps = np.diff(np.c_[angle, angle[:, :1] + 2 * np.pi], axis=1)
     flagged = gaps.max(1) > BOUNDARY_GAP
     run = flagged[idx[:, :BOUNDARY_CLOSE]].sum(1)

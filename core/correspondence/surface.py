@@ -109,11 +109,17 @@ def point_normals(v: np.ndarray, given: np.ndarray | None) -> np.ndarray:
         oriented_normals(v, NEIGHBOURS)
 
 
+def cloud_laplacian(v: np.ndarray) -> tuple[sp.spmatrix, sp.spmatrix]:
+    """robust-laplacian's tangent-Delaunay point-cloud Laplacian and its lumped mass matrix,
+    over ``LAPLACIAN_NEIGHBOURS`` neighbours."""
+    return robust_laplacian.point_cloud_laplacian(np.ascontiguousarray(v),
+                                                  n_neighbors=LAPLACIAN_NEIGHBOURS)
+
+
 def point_cloud_operators(v: np.ndarray, normals: np.ndarray,
                           name: str) -> tuple[sp.csr_matrix, np.ndarray]:
     """A cloud's Laplacian over its tangent edges only, and each point's lumped area."""
-    lap, m = robust_laplacian.point_cloud_laplacian(np.ascontiguousarray(v),
-                                                    n_neighbors=LAPLACIAN_NEIGHBOURS)
+    lap, m = cloud_laplacian(v)
     lap = sp.coo_matrix(lap)
     off = lap.row != lap.col
     r, c, w = lap.row[off], lap.col[off], lap.data[off]
