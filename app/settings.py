@@ -48,9 +48,10 @@ class Settings(BaseSettings):
                            "the worker is marked stalled and its pool processes replaced")
     pool_start_timeout_s: float = Field(
         120.0, description="a new pool process must be ready for work within this, or Celery "
-                           "kills it and forks another (Redis broker). It imports torch at the "
-                           "training's lower priority: 1.6 s on an idle machine, 24 s beside "
-                           "two busy processes, where Celery's 4 s default killed each one")
+                           "kills it and forks another (Redis broker). It imports torch and the "
+                           "training code at the training's lower priority: about 4 s on an "
+                           "idle machine; torch alone took 24 s beside two busy processes, "
+                           "where Celery's 4 s default killed each one")
     train_time_limit_s: float = 4200.0  # the largest budget_s (3600) + set-up and matching
     frame_cache_bytes: int = Field(256 * 1024**2, description="rendered frames kept in memory "
                                                            "per API process, in bytes")

@@ -21,7 +21,8 @@ from service_harness import (POSTGRES_URL, REDIS_URL, ROOT, Service, alive, draf
                              free_port, pool_processes, sphere_files, upload, wait_status)
 
 # Short, so the stuck-pool test is quick, yet longer than a pool process's set-up on an idle
-# machine (about 2 s: it imports torch), which the restarted worker's first job waits for.
+# machine (about 4 s: it imports torch and what a job needs), which the restarted worker's
+# first job waits for.
 START_TIMEOUT_S = 8
 
 
@@ -52,11 +53,21 @@ def _wait_ready(client: httpx.Client, timeout: float = 60) -> dict:
 
 
 def _has_imported_torch(pid: int) -> bool:
-    """Whether a pool process is past its set-up (``worker_process_init`` imports torch)."""
+    """Whether a pool process has begun its set-up (``worker_process_init`` imports torch)."""
     try:
         return b"libtorch" in Path(f"/proc/{pid}/maps").read_bytes()
     except OSError:
         return False
+
+
+def _is_set_up(pid: int) -> bool:
+    """Whether a pool process is past its set-up, which ends importing ``worker.service``: its
+    scipy.spatial (``_ckdtree``) comes after torch, which does not load it."""
+    try:
+        maps = Path(f"/proc/{pid}/maps").read_bytes()
+    except OSError:
+        return False
+    return b"libtorch" in maps and b"_ckdtree" in maps
 
 
 def _idle_pool_process(worker_pid: int, timeout: float = 60) -> int:
@@ -69,7 +80,7 @@ def _idle_pool_process(worker_pid: int, timeout: float = 60) -> int:
     candidate, since = None, time.time()
     while time.time() < deadline:
         pool = pool_processes(worker_pid)
-        if len(pool) != 1 or pool[0] != candidate or not _has_imported_torch(candidate):
+        if len(pool) != 1 or pool[0] != candidate or not _is_set_up(candidate):
             candidate, since = (pool[0] if len(pool) == 1 else None), time.time()
         elif time.time() - since > 2:
             return candidate

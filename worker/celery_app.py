@@ -84,6 +84,10 @@ def _init_child(**_kwargs) -> None:
     threads = settings.worker_threads or max(1, len(os.sched_getaffinity(0)))
     configure_torch(threads)
     torch.set_num_interop_threads(1)
+    # What a job imports (the engine, the job table, trimesh, scipy: 1.9 s on an idle machine),
+    # here rather than in the task: one task per child, so the next child is set up while the
+    # worker waits for work, and a job handed to it starts training that much sooner.
+    import worker.service  # noqa: F401
 
 
 def _drop_reaper_pipe() -> None:
