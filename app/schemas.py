@@ -29,6 +29,11 @@ class PairMatchesOut(BaseModel):
     mean_confidence: float | None = Field(description="mean confidence of those matches")
     reason: str | None = Field(None, description="why a pair left to estimation was trained "
                                                  "without matches")
+    method: Literal["spectral map", "partial anchors", "rigid"] | None = Field(
+        None, description="how estimated matches were found: the spectral map, geodesically "
+                          "consistent anchors (a whole against a part of it, its spectral map "
+                          "refused), or rigid alignment (too few points for a basis); none "
+                          "for given matches")
 
 
 def _utc(moment: datetime | None) -> datetime | None:

@@ -8,7 +8,7 @@
                                    [--seed 0] [--data-seed N]
 
 For every pair and input kind it runs the spectral matcher behind
-``core.correspondence.estimate_correspondence`` (with its reliability gate) and prints a
+``core.correspondence.estimate_pair`` (with its reliability gate) and prints a
 markdown table: mean geodesic error / √area and the share of points within 5% of the
 target's diameter, both for the dense map (every source point) and for the matches the
 estimator kept (and their mean geodesic error in cm), plus the number kept (or "refused" when
@@ -37,9 +37,8 @@ import numpy as np
 import potpourri3d as pp3d
 import trimesh
 
+from core.correspondence import estimate_pair
 from core.correspondence.canonical import canonical_match
-from core.correspondence.partial import is_partial_pair, partial_match
-from core.correspondence.spectral import reliable, spectral_match
 from core.keyframes import Keyframe
 
 PAIRS = {  # name: (folder, source file, target file)
@@ -156,15 +155,10 @@ def run_case(case: Case, n_points: int, seed: int, matcher: str = "spectral") ->
         dense = canonical_match(case.source, case.target, seed=seed)
         corr = dense.correspondence
     else:
-        # What estimate_correspondence does for inputs of this size, kept apart so that the
-        # dense map can be scored even where the estimate is refused.
-        dense = spectral_match(case.source, case.target, seed=seed)
-        # Refused as unreliable: scored on the dense map only, unless the pair is a whole
-        # against a part and its anchors are trusted (what estimate_correspondence does).
-        corr = dense.correspondence if reliable(dense) else None
-        if corr is None and is_partial_pair(case.source, case.target):
-            anchors = partial_match(case.source, case.target)
-            corr = anchors.correspondence if anchors.reliable else None
+        # The service's own path (``estimate_pair``), which also hands back the spectral map,
+        # so that the dense map is scored even where the estimate is refused.
+        estimate = estimate_pair(case.source, case.target, seed=seed)
+        dense, corr = estimate.spectral, estimate.correspondence
     seconds = time.perf_counter() - t0
     mesh = trimesh.Trimesh(case.gt_vertices, case.gt_faces, process=False)
     solver = pp3d.MeshHeatMethodDistanceSolver(case.gt_vertices, case.gt_faces)

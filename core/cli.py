@@ -104,7 +104,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     for m in result.matches:
         conf = "" if m.mean_confidence is None else f", mean confidence {m.mean_confidence:.2f}"
         why = "" if m.reason is None else f" ({m.reason})"
-        print(f"  pair {m.pair}→{m.pair + 1}: {m.count} {m.origin} matches{conf}{why}",
+        by = "" if m.method is None else f" by {m.method}"
+        print(f"  pair {m.pair}→{m.pair + 1}: {m.count} {m.origin} matches{by}{conf}{why}",
               file=sys.stderr)
     print(f"trained {result.steps} steps in {time.perf_counter() - t0:.1f}s -> {args.output}",
           file=sys.stderr)

@@ -93,7 +93,7 @@ def prepare(sequence: Sequence, cfg: TrainConfig,
         if on_progress is not None and on_progress(Progress(
                 "matching", 0, 0.0, time.perf_counter() - t0, None, {}, (done, total))):
             raise TrainingCancelled(f"cancelled while matching pair {done + 1} of {total}")
-    seq, reasons = resolve_correspondences(
+    seq, reasons, methods = resolve_correspondences(
         given, seed=cfg.seed, on_pair=report,
         refuse_unreliable=cfg.unreliable_matches == "refuse")
     norm = Normalisation.fit(seq.keyframes)
@@ -114,7 +114,7 @@ def prepare(sequence: Sequence, cfg: TrainConfig,
     lo = torch.tensor(pts.min(0) - cfg.box_margin, dtype=torch.float32)
     hi = torch.tensor(pts.max(0) + cfg.box_margin, dtype=torch.float32)
     return PreparedSequence(seq.keyframes, norm, Timeline(seq.times), pairs, lo, hi,
-                            match_summary(given, seq, reasons))
+                            match_summary(given, seq, reasons, methods))
 
 
 def _with_normals(seq: Sequence) -> Sequence:

@@ -8,9 +8,9 @@ two random poses, the second cut by a random plane (55–90% kept), turned about
 together; every other pair takes the second pose from another random figure (a non-isometric
 pair: a map that sends each part to the same part of the other figure is right). As meshes
 (marching cubes of the capsules, ``figures.surface_mesh``) or as bare clouds (6,000 points,
-the part cut from 8,000). Matched as the service does
-(``bench.correspondence.run_case``'s order): the spectral map if the gate trusts it, else,
-for a whole against a part, the partial anchors (``partial.partial_match``). Canonical
+the part cut from 8,000). Matched as the service does (``estimate_pair``): the spectral map if
+the gate trusts it, else, for a whole against a part, the partial anchors
+(``partial.partial_match``). Canonical
 positions say which kept matches are right (within 5% of the reference figure's diameter).
 """
 
@@ -27,9 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calibrate_kept_share import DIAMETER, cut_by_plane, posed_mesh  # noqa: E402
 
-from core.correspondence import figures  # noqa: E402
-from core.correspondence.partial import is_partial_pair, partial_match  # noqa: E402
-from core.correspondence.spectral import reliable, spectral_match  # noqa: E402
+from core.correspondence import ANCHORS, SPECTRAL, estimate_pair, figures  # noqa: E402
 from core.keyframes import Keyframe  # noqa: E402
 
 INPUTS = ("mesh", "cloud")
@@ -73,16 +71,13 @@ def main(argv: list[str] | None = None) -> None:
             other = i % 2 == 1
             source, target, c_src, c_tgt = _pair(kind, other, args.spacing, rng)
             t0 = time.perf_counter()
-            match, by = spectral_match(source, target, seed=i), "spectral map"
-            corr = match.correspondence if reliable(match) else None
+            estimate = estimate_pair(source, target, seed=i)
+            corr, anchors = estimate.correspondence, estimate.anchors
             handed = residual = float("nan")
-            if corr is None:
-                by = "refused"
-                if is_partial_pair(source, target):
-                    anchors = partial_match(source, target)
-                    handed, residual = anchors.handedness, anchors.residual
-                    corr, by = (anchors.correspondence, "anchors") if anchors.reliable \
-                        else (None, "refused (anchors too)")
+            if anchors is not None:
+                handed, residual = anchors.handedness, anchors.residual
+            by = {SPECTRAL: "spectral map", ANCHORS: "anchors"}.get(estimate.method) or (
+                "refused" if anchors is None else "refused (anchors too)")
             seconds = time.perf_counter() - t0
             right = float("nan") if corr is None else float(np.mean(
                 np.linalg.norm(c_src[corr.source] - c_tgt[corr.target], axis=1)

@@ -8,8 +8,9 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from core.correspondence import (UnreliableMatches, estimate_correspondence, match_summary,
-                                 resolve_correspondences, rigid_correspondence, spectral_match)
+from core.correspondence import (UnreliableMatches, estimate_correspondence, estimate_pair,
+                                 match_summary, resolve_correspondences, rigid_correspondence,
+                                 spectral_match)
 from core.correspondence import figures, spectral
 from core.correspondence.functional_map import (area_distortion, map_to_functional,
                                                  nearest_orthogonal, nearest_rows, point_map)
@@ -365,10 +366,15 @@ def test_the_match_summary_says_where_each_pair_s_matches_came_from():
     estimated = PairCorrespondence(np.arange(5), np.arange(5), np.array([1.0, 1, 1, 0, 0]))
     after = Sequence(before.keyframes, before.times,
                      [before.correspondences[0], estimated, before.correspondences[2]])
-    assert [m.to_dict() for m in match_summary(before, after)] == [
-        {"pair": 0, "origin": "given", "count": 10, "mean_confidence": 0.5, "reason": None},
-        {"pair": 1, "origin": "estimated", "count": 5, "mean_confidence": 0.6, "reason": None},
-        {"pair": 2, "origin": "none", "count": 0, "mean_confidence": None, "reason": None}]
+    # Only estimated matches name the method that found them.
+    methods = {0: "rigid", 1: "spectral map"}
+    assert [m.to_dict() for m in match_summary(before, after, methods=methods)] == [
+        {"pair": 0, "origin": "given", "count": 10, "mean_confidence": 0.5, "reason": None,
+         "method": None},
+        {"pair": 1, "origin": "estimated", "count": 5, "mean_confidence": 0.6, "reason": None,
+         "method": "spectral map"},
+        {"pair": 2, "origin": "none", "count": 0, "mean_confidence": None, "reason": None,
+         "method": None}]
 
 
 def _unmatchable_pair() -> list[Keyframe]:
@@ -377,11 +383,31 @@ def _unmatchable_pair() -> list[Keyframe]:
 
 def test_a_pair_without_trustworthy_matches_is_trained_without_them_and_says_why():
     given = Sequence(_unmatchable_pair(), correspondences=[None]).validated()
-    resolved, reasons = resolve_correspondences(given)
-    assert len(resolved.correspondences[0]) == 0
+    resolved, reasons, methods = resolve_correspondences(given)
+    assert len(resolved.correspondences[0]) == 0 and methods == {}
     assert re.search(r"only \d+ of 642 matches passed the consistency checks", reasons[0])
-    (summary,) = match_summary(given, resolved, reasons)
+    (summary,) = match_summary(given, resolved, reasons, methods)
     assert (summary.origin, summary.count, summary.reason) == ("none", 0, reasons[0])
+    assert summary.method is None
+
+
+def test_each_estimate_names_the_path_that_found_its_matches():
+    m = _creature()
+    posed = estimate_pair(Keyframe(m.vertices, m.faces),
+                          Keyframe(_bend(m.vertices, 30), m.faces))
+    assert posed.method == "spectral map" and posed.refusal is None and posed.anchors is None
+    assert posed.correspondence is posed.spectral.correspondence
+    small = Keyframe(np.random.default_rng(0).normal(size=(150, 3)))
+    rigid = estimate_pair(small, Keyframe(small.vertices + [0.01, 0.0, 0.0]))
+    assert rigid.method == "rigid" and rigid.spectral is None and len(rigid.correspondence)
+    # Refused, and not a whole against a part: the spectral map is kept for scoring, and
+    # the matches alone are refused with the same reason.
+    refused = estimate_pair(*_unmatchable_pair())
+    assert refused.correspondence is None and refused.method is None
+    assert refused.anchors is None and not reliable(refused.spectral)
+    assert "passed the consistency checks" in refused.refusal.why
+    with pytest.raises(UnreliableMatches, match=re.escape(refused.refusal.why)):
+        estimate_correspondence(*_unmatchable_pair())
 
 
 def test_a_caller_who_asks_for_it_gets_the_refusal_instead():

@@ -5,7 +5,7 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from core.correspondence import estimate_correspondence, spectral_match
+from core.correspondence import ANCHORS, SPECTRAL, estimate_pair
 from core.correspondence.partial import cloud_boundary, is_partial_pair, partial_match
 from core.correspondence.spectral import reliable
 from core.keyframes import Keyframe
@@ -81,9 +81,12 @@ def test_the_part_may_be_either_side_and_the_matches_run_source_to_target(bent_p
 
 def test_estimation_falls_back_to_anchors_where_the_spectral_matcher_refuses(bent_part):
     whole, part, used, diameter = bent_part
-    if reliable(spectral_match(whole, part)):
+    estimate = estimate_pair(whole, part)
+    if estimate.method == SPECTRAL:
         pytest.skip("the spectral matcher trusts this pair itself: no fallback to test")
-    c = estimate_correspondence(whole, part)
+    assert estimate.method == ANCHORS and not reliable(estimate.spectral)
+    c = estimate.correspondence
+    assert c is estimate.anchors.correspondence and estimate.refusal is None
     right = np.linalg.norm(whole.vertices[c.source] - whole.vertices[used[c.target]], axis=1)
     assert len(c) >= 20 and np.mean(right < 0.05 * diameter) > 0.9
 

@@ -262,6 +262,7 @@ def test_a_pair_without_correspondences_gets_estimated_ones(service):
         assert body["status"] == "ready", body
         (record,) = body["matches"]
         assert record["origin"] == "estimated" and record["count"] > 50
+        assert record["method"] == "rigid"  # 162 vertices: too few for a spectral basis
         assert 0.0 < record["mean_confidence"] <= 1.0
         assert all(loss > 0 for _, loss in body["progress"]["curve"])  # no matching-phase zeros
         points = c.get(f"/sequences/{body['id']}/frame", params={"t": 0.5, "kind": "points",
@@ -358,7 +359,7 @@ def test_a_pair_can_be_trained_without_matches(service):
         body = wait_status(c, sid, {"ready", "failed"})
         assert body["status"] == "ready", body
         assert body["matches"] == [{"pair": 0, "origin": "none", "count": 0,
-                                    "mean_confidence": None, "reason": None}]
+                                    "mean_confidence": None, "reason": None, "method": None}]
         mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "mesh",
                                                         "resolution": 32, "format": "json"})
         assert mesh.status_code == 200, mesh.text

@@ -225,6 +225,7 @@ function renderJob(s) {
   $("#job-animation").hidden = s.status !== "ready";
   $("#job-matches").textContent = s.matches ? "matches: " + s.matches.map((m) =>
     `${m.pair}→${m.pair + 1} ${m.origin}${m.count ? ` ${m.count.toLocaleString("en")}` : ""}` +
+    (m.method ? ` by ${m.method}` : "") +
     (m.mean_confidence != null ? ` (confidence ${m.mean_confidence.toFixed(2)})` : "") +
     (m.reason ? ` (${m.reason})` : "")).join(" · ") : "";
   // Without matches the flow does not carry points: only the implicit mesh is offered.
