@@ -362,7 +362,7 @@ def _side(kf: Keyframe, rows: np.ndarray) -> _Side:
         boundary = np.unique(edges[uses == 1])
     else:
         normals = point_normals(v, kf.normals)
-        lap, mass = point_cloud_operators(v, normals, "keyframe")
+        lap, mass = point_cloud_operators(v, normals)
         upper = sp.triu(lap, k=1).tocoo()
         edges = np.c_[upper.row, upper.col]
         boundary = cloud_boundary(v, normals)

@@ -59,7 +59,7 @@ def build_surface(kf: Keyframe, n_eigen: int, name: str) -> Surface:
         normals = mesh_normals(v, kf.faces)
     else:
         normals = point_normals(v, kf.normals)
-        lap, mass = point_cloud_operators(v, normals, name)
+        lap, mass = point_cloud_operators(v, normals)
     area = float(mass.sum())
     if not area > 0:
         raise InvalidInput(f"{name}: the surface has no area")
@@ -116,8 +116,8 @@ def cloud_laplacian(v: np.ndarray) -> tuple[sp.spmatrix, sp.spmatrix]:
                                                   n_neighbors=LAPLACIAN_NEIGHBOURS)
 
 
-def point_cloud_operators(v: np.ndarray, normals: np.ndarray,
-                          name: str) -> tuple[sp.csr_matrix, np.ndarray]:
+def point_cloud_operators(v: np.ndarray,
+                          normals: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """A cloud's Laplacian over its tangent edges only, and each point's lumped area."""
     lap, m = cloud_laplacian(v)
     lap = sp.coo_matrix(lap)
