@@ -19,59 +19,15 @@ frame costs can be told from what the training job sharing the cores costs it.
 from __future__ import annotations
 
 import argparse
-import io
-import json
 import os
-import signal
-import socket
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import closing
 
 import httpx
 import numpy as np
-import trimesh
 
-
-def _free_port() -> int:
-    with closing(socket.socket()) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _bar_files(bend: float) -> list[tuple[str, bytes]]:
-    bar = trimesh.creation.box(extents=(1.0, 0.2, 0.2))
-    for _ in range(5):
-        bar = bar.subdivide()  # 6,146 vertices: frames of a realistic size
-    v = bar.vertices.copy()
-    bent = v.copy()
-    bent[:, 1] += bend * v[:, 0] ** 2
-    return [("k0.ply", bar.export(file_type="ply")),
-            ("k1.ply", trimesh.Trimesh(bent, bar.faces).export(file_type="ply"))]
-
-
-def _upload(c: httpx.Client, bend: float, budget_s: float) -> str:
-    manifest = json.dumps({"correspondences": "same_order",
-                           "options": {"preset": "draft", "budget_s": budget_s}})
-    files = [("keyframes", (n, io.BytesIO(b), "application/octet-stream"))
-             for n, b in _bar_files(bend)]
-    r = c.post("/sequences", files=files, data={"manifest": manifest})
-    r.raise_for_status()
-    return r.json()["id"]
-
-
-def _wait(c: httpx.Client, sid: str, statuses: set[str], timeout: float) -> dict:
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        body = c.get(f"/sequences/{sid}").json()
-        if body["status"] in statuses:
-            return body
-        time.sleep(0.5)
-    raise SystemExit(f"sequence {sid} did not reach {statuses} in {timeout} s")
+from bench.service import serve, upload_bar, wait_for
 
 
 def _step(c: httpx.Client, sid: str) -> int | None:
@@ -121,36 +77,19 @@ def main(argv: list[str] | None = None) -> None:
                          "priority; default: the setting's default)")
     args = ap.parse_args(argv)
 
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
-    data = tempfile.mkdtemp(prefix="fourdeform-load-")
-    env = dict(os.environ, FOURDEFORM_DATA_DIR=data)
+    env: dict[str, str] = {}
     if args.pin_cores:
         if len(os.sched_getaffinity(0)) < 2:
             raise SystemExit("--pin-cores needs at least two cores")
         env["FOURDEFORM_WORKER_CPUS"] = "1"
     if args.worker_nice is not None:
         env["FOURDEFORM_WORKER_NICE"] = str(args.worker_nice)
-    log = open(os.path.join(data, "service.log"), "w")  # noqa: SIM115 (lives as long as the server)
-    server = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
-                               "--data-dir", data], env=env, start_new_session=True,
-                              stdout=log, stderr=subprocess.STDOUT)
-    try:
+    with serve(env) as url:
         with httpx.Client(base_url=url, timeout=60) as c:
-            deadline = time.time() + 90
-            while True:
-                try:
-                    if c.get("/healthz").status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                if time.time() > deadline:
-                    raise SystemExit("the service did not start")
-                time.sleep(0.3)
-            ready = _upload(c, 0.3, 8.0)
-            _wait(c, ready, {"ready"}, 300)
-            busy = _upload(c, 0.5, args.train_s)
-            _wait(c, busy, {"training"}, 120)
+            ready = upload_bar(c, 0.3, 8.0)
+            wait_for(c, ready, {"ready"}, 300)
+            busy = upload_bar(c, 0.5, args.train_s)
+            wait_for(c, busy, {"training"}, 120)
             deadline = time.time() + 120
             while (step_before := _step(c, busy)) is None:
                 if time.time() > deadline:
@@ -186,9 +125,6 @@ def main(argv: list[str] | None = None) -> None:
         time.sleep(6)  # progress is written every heartbeat (5 s by default)
         with httpx.Client(base_url=url, timeout=60) as c:
             after = c.get(f"/sequences/{busy}").json()
-    finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        server.wait(timeout=30)
 
     base = results["GET /healthz (baseline)"]["p50"]
     print(f"embedded service on loopback, frames of a 6,146-vertex mesh, "

@@ -7,7 +7,8 @@ import re
 import numpy as np
 import trimesh
 
-from bench import clouds, correspondence, figure_clouds, landing, load, quality, speed
+from bench import (clouds, correspondence, figure_clouds, landing, load, quality, speed,
+                   turnaround)
 
 
 def test_speed_benchmark_runs(capsys):
@@ -40,6 +41,16 @@ def test_load_benchmark_serves_every_frame_while_a_job_trains(capsys):
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert int(cells[1]) > 0 and int(cells[2]) == 0, row  # done > 0, failed == 0
     assert re.search(r"status training", out)
+
+
+def test_turnaround_benchmark_times_each_batch_of_jobs(capsys):
+    turnaround.main(["--jobs", "1", "--budget-s", "1", "--pause-s", "1"])
+    rows = [line for line in capsys.readouterr().out.splitlines()
+            if line.startswith("| after") or line.startswith("| back")]
+    assert len(rows) == 2
+    for row in rows:
+        wait, total, attempt, ratio = (float(c) for c in row.strip("|").split("|")[1:])
+        assert 0 <= wait < total and 0 < attempt < total and ratio > 1, row
 
 
 def test_correspondence_benchmark_runs(shared_data, capsys):
