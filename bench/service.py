@@ -53,6 +53,8 @@ def serve(env: dict[str, str] | None = None, start_timeout_s: float = 90.0) -> I
                 time.sleep(0.3)
         yield url
     finally:
+        # Not SIGKILL after a short grace, to save waiting for a job still training: serve
+        # killed while it stopped its worker left that worker hung for good (seen once).
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
         log.close()
