@@ -52,21 +52,23 @@ def _wait_ready(client: httpx.Client, timeout: float = 60) -> dict:
     raise AssertionError(f"never ready: {r.json()}")
 
 
+def _maps(pid: int) -> bytes:
+    """What a process has mapped (its shared libraries among it); nothing once it is gone."""
+    try:
+        return Path(f"/proc/{pid}/maps").read_bytes()
+    except OSError:
+        return b""
+
+
 def _has_imported_torch(pid: int) -> bool:
     """Whether a pool process has begun its set-up (``worker_process_init`` imports torch)."""
-    try:
-        return b"libtorch" in Path(f"/proc/{pid}/maps").read_bytes()
-    except OSError:
-        return False
+    return b"libtorch" in _maps(pid)
 
 
 def _is_set_up(pid: int) -> bool:
     """Whether a pool process is past its set-up, which ends importing ``worker.service``: its
     scipy.spatial (``_ckdtree``) comes after torch, which does not load it."""
-    try:
-        maps = Path(f"/proc/{pid}/maps").read_bytes()
-    except OSError:
-        return False
+    maps = _maps(pid)
     return b"libtorch" in maps and b"_ckdtree" in maps
 
 
