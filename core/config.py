@@ -81,6 +81,11 @@ class TrainConfig:
     # drawn anew, so that φ is held to the carried surface at every time, not at n fixed ones
     # (0: the fixed grid).
     flow_level_jitter: float = 0.0
+    # Hold each carried sample at level s to s × φ where the flow ends (detached; zero at
+    # s = 1) instead of to zero, and let the level-set term allow that constant rate: no foot
+    # breaks off a single pair's implicit mesh, but a sequence loses (docs/method.md,
+    # *Losses*), so a setting. False: every carried level held to zero, the paper's form.
+    flow_level_ramp: bool = False
     symmetric_matching: bool = True  # also match targets carried back to s = 0
     # Progress points at which pairs with estimated matches and a bare cloud get coverage
     # matches for what those leave uncovered, through the flow so far (``core.coverage``).

@@ -31,15 +31,19 @@ def normal_strain_rate(jac: Tensor, normals: Tensor) -> Tensor:
 
 
 def level_set_residual(phi: Tensor, grad_phi: Tensor, dphi_dt: Tensor, velocity: Tensor,
-                       jac: Tensor, lam: float) -> Tensor:
+                       jac: Tensor, lam: float, rate: Tensor | None = None) -> Tensor:
     """Modified level-set equation (paper Eq. 5): mean_i (∂tφ + V·∇φ + λ φ R)², per point.
 
     With λ = 1, a signed distance function transported by V satisfies it to first order, so
     the term keeps φ a distance function instead of only moving its zero level set. The public
     code broadcasts an (N, 1) against an (N,) here and flips R's sign; this is the paper's form.
+    ``rate``, per point, is the change of level its path is allowed per unit s (the ramp of
+    ``TrainConfig.flow_level_ramp``; None: the paper's equation, no change).
     """
     r = normal_strain_rate(jac, grad_phi)
     residual = dphi_dt + (velocity * grad_phi).sum(-1) + lam * phi * r
+    if rate is not None:
+        residual = residual - rate
     return (residual * residual).mean()
 
 

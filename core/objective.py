@@ -255,11 +255,24 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
 
     if couple:
         levels = ["flowing"] + later
-        out["surface_flow"] = L.surface_loss(torch.cat([phi[k][on] for k in later]))
+        if cfg.flow_level_ramp:
+            # Where the flow misses keyframe k+1, its carried samples and the keyframe's own
+            # cannot both be on φ's zero set at s = 1, and held to zero at every level they
+            # pin the in-between surface to one that cannot end on the keyframe (a fast,
+            # thin limb broke off: docs/method.md, *Losses*). Each sample is held instead to
+            # s × its level where the flow ends (detached), as landing moves carried points
+            # by s × their residual; zero at s = 1 still draws V onto keyframe k+1.
+            end = phi[later[-1]].detach()
+            held = [phi[k][on] - s * end[on] for k, s in zip(later[:-1], flow.s[1:-1])]
+            out["surface_flow"] = L.surface_loss(torch.cat(held + [phi[later[-1]][on]]))
+            rate = torch.cat([end - phi["flowing"].detach()] * len(levels))
+        else:
+            out["surface_flow"] = L.surface_loss(torch.cat([phi[k][on] for k in later]))
+            rate = None
         out["level_set"] = L.level_set_residual(
             torch.cat([phi[k] for k in levels]), torch.cat([grad[k] for k in levels]),
             torch.cat([dphi_ds[k] for k in levels]), torch.cat(flow.v), torch.cat(flow.jac),
-            cfg.level_set_lambda)
+            cfg.level_set_lambda, rate)
         eik_grads += [grad[k][near] for k in later]
         # Only where the keyframe's normals come from its faces: a cloud's estimated normals,
         # carried by a flow built on estimated matches, pulled its points further off

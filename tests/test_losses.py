@@ -101,6 +101,18 @@ def test_level_set_residual_vanishes_for_an_expanding_sphere_only_with_the_r_ter
     assert L.level_set_residual(*terms, lam=-1.0) > 1e-3
 
 
+def test_level_set_residual_with_a_rate_vanishes_for_a_sphere_that_grows_where_v_is_zero():
+    """The ramp's form (``flow_level_ramp``): a path's level may change at a given rate. A
+    sphere growing at speed a under V = 0 changes every point's level at −a."""
+    a = 0.25
+    terms = _sphere_sdf_terms(lambda t: torch.zeros(3) * t, lambda t: 0.3 + a * t,
+                              lambda x: torch.zeros(len(x), 3),
+                              lambda x: torch.zeros(len(x), 3, 3), 0.5)
+    assert L.level_set_residual(*terms, lam=1.0) == pytest.approx(a * a, rel=1e-5)
+    assert L.level_set_residual(*terms, lam=1.0, rate=torch.full((N,), -a)) == \
+        pytest.approx(0.0, abs=1e-10)
+
+
 def test_normal_strain_rate_sign():
     n = torch.tensor([[0.0, 0.0, 2.0]])  # normalised per row inside
     jac = torch.diag(torch.tensor([0.0, 0.0, 0.5])).unsqueeze(0)

@@ -53,6 +53,40 @@ def test_each_sdf_term_is_taken_on_its_own_block_of_rows():
             "normals_flow"} <= set(terms)
 
 
+def test_the_ramp_holds_each_carried_sample_to_its_share_of_where_the_flow_ends():
+    """With ``flow_level_ramp`` a sample carried to level s is held to s × its level at
+    s = 1 (detached), zero only at s = 1, and the level-set residual allows the path that
+    constant rate."""
+    cfg, net, batch = _setup()
+    cfg = TrainConfig(flow_level_ramp=True)
+    terms = step_losses(net, batch, cfg, coupling=1.0, train_velocity=True)
+    flowing = Rows.cat([batch.match, batch.src_surface, batch.src_near])
+    on = len(batch.match.x) + len(batch.src_surface.x)
+    code = net.pair_code(flowing.pair)
+    flow = rollout(net, flowing.x, code, cfg, jet_at_end=True, level_s=batch.level_s)
+    phi, grad, dphi = [], [], []
+    for x, s in zip(flow.levels, flow.s):
+        p, g, d = net.phi_with_grad(x, torch.full((len(x), 1), s), code)
+        phi.append(p.detach()), grad.append(g.detach()), dphi.append(d.detach())
+    end, start = phi[-1], phi[0]
+    held = [phi[j][:on] - s * end[:on] for j, s in enumerate(flow.s[1:-1], 1)] + [end[:on]]
+    torch.testing.assert_close(terms["surface_flow"].detach(),
+                               L.surface_loss(torch.cat(held)), rtol=1e-5, atol=1e-7)
+    residual = L.level_set_residual(torch.cat(phi), torch.cat(grad), torch.cat(dphi),
+                                    torch.cat(flow.v).detach(), torch.cat(flow.jac).detach(),
+                                    cfg.level_set_lambda,
+                                    torch.cat([end - start] * len(flow.levels)))
+    torch.testing.assert_close(terms["level_set"].detach(), residual, rtol=1e-4, atol=1e-7)
+    # Without the ramp every carried level is held to zero, which differs wherever the flow
+    # does not end on φ's zero set.
+    plain = step_losses(net, batch, TrainConfig(flow_level_ramp=False), coupling=1.0,
+                        train_velocity=True)
+    torch.testing.assert_close(plain["surface_flow"].detach(),
+                               L.surface_loss(torch.cat([p[:on] for p in phi[1:]])),
+                               rtol=1e-5, atol=1e-7)
+    assert float(plain["surface_flow"]) != pytest.approx(float(terms["surface_flow"]))
+
+
 def test_normals_along_the_flow_only_where_the_normals_come_from_faces():
     cfg = TrainConfig()
     m = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
