@@ -5,6 +5,7 @@
         [--budget 120] [--fraction 0.1] [--resolution 128]
         [--correspondences truth|estimated|both|none] [--pictures bench/out]
         [--weight NAME=VALUE]...  (e.g. distortion=0.2, the weights before 2026-12-17)
+        [--flow-level-ramp]
 
 For each scenario it trains one model, with the ground-truth correspondences subsampled to
 ``--fraction`` or with estimated ones, and prints markdown tables: CD (×10⁴), HD (×10²),
@@ -13,11 +14,13 @@ mesh, our implicit mesh and the baselines measured in the same run (linear inter
 all corresponding vertices where the keyframes share a vertex order; the nearest keyframe);
 then, for every scenario, where the source ends up: P-RMSE (cm) of source points carried to
 the last keyframe against their true positions (with landing, ``core.landing``, and by the
-flow alone; the in-between rows list both advected meshes too), and CD/HD of the carried source mesh against
-the last keyframe. ``scans`` is the paper's S/R setting: train on the meshes of keys 0→1,
-then carry the depth scan of key 0 (never trained on) with V and score it against its true
-positions at key 1. Definitions in docs/metrics.md; units are metres. With ``--pictures`` a
-PNG per scenario shows frames side by side, coloured by error.
+flow alone; the in-between rows list both advected meshes too), CD/HD of the carried source
+mesh against the last keyframe, and at how many in-betweens (every time scored, where there
+are none) the implicit mesh is in pieces (a second one over 1% of its area: for the topology
+pair the box is one). ``scans`` is the paper's S/R setting: train on the meshes of keys
+0→1, then carry the depth scan of key 0 (never trained on) with V and score it against its
+true positions at key 1. Definitions in docs/metrics.md; units are metres. With
+``--pictures`` a PNG per scenario shows frames side by side, coloured by error.
 """
 
 from __future__ import annotations
@@ -38,7 +41,8 @@ from core.advect import advect_normalised
 from core.frames import Frame, deform, frame_at
 from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
                             subsample_correspondence)
-from core.metrics import mesh_chamfer_hausdorff, rmse, surface_area, surface_area_std
+from core.metrics import (extra_pieces, mesh_chamfer_hausdorff, rmse, surface_area,
+                          surface_area_std)
 from core.train import train
 
 ALL = "pair,sequence,large,non_isometric,partial,topology,scans"
@@ -125,7 +129,7 @@ def points_on_mesh(verts: np.ndarray, faces: np.ndarray, gt) -> np.ndarray:
 
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
         matches: str = "truth", pictures: Path | None = None,
-        weights: dict[str, float] | None = None) -> dict:
+        weights: dict[str, float] | None = None, ramp: bool = False) -> dict:
     """``matches``: "truth" (``fraction`` of the true ones), "estimated" or "none"."""
     rng = np.random.default_rng(seed)
     kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
@@ -136,7 +140,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
     name = sc.name + {"truth": "", "estimated": " (estimated corr.)",
                       "none": " (no corr.)"}[matches]
     cfg = TrainConfig(budget_s=budget * (len(kfs) - 1), steps=100000,
-                      seed=seed).with_regularisers(**(weights or {}))
+                      seed=seed, flow_level_ramp=ramp).with_regularisers(**(weights or {}))
     t0 = time.perf_counter()
     try:
         result = train(Sequence(kfs, sc.key_times, corr), cfg)
@@ -151,6 +155,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
         rows.setdefault(method, {}).setdefault(key, []).append(value)
 
     eval_times = list(sc.gt_times)
+    split = []      # per in-between (every time scored when there are none): a piece off?
     area_times = sorted(set(eval_times) | set(sc.key_times.tolist())) if eval_times else \
         list(np.linspace(sc.key_times[0], sc.key_times[-1], 6))
     for t in area_times:
@@ -158,6 +163,8 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
         a = (t - sc.key_times[p]) / (sc.key_times[p + 1] - sc.key_times[p])
         near = p if a < 0.5 else p + 1
         imp = frame_at(model, t, "mesh", resolution=resolution)
+        if t in eval_times or not eval_times:
+            split.append(extra_pieces(imp.vertices, imp.faces) > 0)
         candidates = [("ours (implicit)", imp.vertices, imp.faces),
                       ("nearest keyframe", sc.keyframes[near], sc.faces[near])]
         if sc.same_topology:
@@ -193,7 +200,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             "RMSE cm": 100 * float(np.mean(vals["rmse"])) if "rmse" in vals else None,
         }
     out = {"scenario": name, "train_s": train_s, "steps": result.steps, "methods": summary,
-           **end}
+           "split_frames": f"{sum(split)} of {len(split)}", **end}
     if pictures is not None and not model.unmatched_pairs:
         from bench.pictures import scenario_picture
         out["picture"] = str(scenario_picture(sc, model, pictures / f"{sc.name}"
@@ -258,8 +265,9 @@ def table(results: list[dict]) -> str:
                        f"{fmt(m['HD x1e2'])} | {fmt(m['SAsigma x10'])} | {fmt(m['RMSE cm'])} |")
     out.append("")
     out.append("| scenario | train (s) | steps | source carried to the end: P-RMSE (cm) "
-               "| flow only | CD ×10⁴ | HD ×10² | scan carried (S/R): P-RMSE (cm), not moved |")
-    out.append("|---|---|---|---|---|---|---|---|")
+               "| flow only | CD ×10⁴ | HD ×10² | scan carried (S/R): P-RMSE (cm), not moved "
+               "| implicit mesh in pieces |")
+    out.append("|---|---|---|---|---|---|---|---|---|")
     for r in results:
         if "refused" in r:
             continue
@@ -268,7 +276,7 @@ def table(results: list[dict]) -> str:
         out.append(f"| {r['scenario']} | {r['train_s']:.1f} | {r['steps']} | "
                    f"{r['p_rmse_cm']:.2f} | {r['p_rmse_flow_cm']:.2f} | "
                    f"{r['end_cd_x1e4']:.2f} | {r['end_hd_x1e2']:.2f} "
-                   f"| {scan} |")
+                   f"| {scan} | {r['split_frames']} |")
     return "\n".join(out)
 
 
@@ -291,6 +299,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", type=Path, help="also write the raw results here")
     ap.add_argument("--weight", action="append", metavar="NAME=VALUE",
                     help="re-weigh a regulariser of V, as `fourdeform train --weight`")
+    ap.add_argument("--flow-level-ramp", action="store_true",
+                    help="train with TrainConfig.flow_level_ramp (docs/method.md, *Losses*)")
     args = ap.parse_args(argv)
     weights = parse_weights(args.weight)
     if not args.data.exists():
@@ -300,7 +310,7 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.scenarios.split(","):
         for matches in modes:
             r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
-                    args.seed, matches, args.pictures, weights)
+                    args.seed, matches, args.pictures, weights, args.flow_level_ramp)
             results.append(r)
             print(table([r]), flush=True)
     print("\n" + table(results))

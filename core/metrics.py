@@ -64,6 +64,14 @@ def surface_area_std(areas: list[float] | np.ndarray) -> float:
     return float(np.sqrt(((a - a.mean()) ** 2).sum() / (len(a) - 1)))
 
 
+def extra_pieces(vertices: np.ndarray, faces: np.ndarray, share: float = 0.01) -> int:
+    """Connected pieces of a mesh besides its largest, counting those over ``share`` of its
+    area (a foot broken off a leg counts; marching cubes' specks do not)."""
+    parts = trimesh.Trimesh(vertices, faces, process=False).split(only_watertight=False)
+    areas = [p.area for p in parts]
+    return max(0, sum(a > share * sum(areas) for a in areas) - 1)
+
+
 def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(((np.asarray(a) - np.asarray(b)) ** 2).sum(-1).mean()))
 

@@ -114,8 +114,9 @@ def test_quality_benchmark_measures_training_without_matches(shared_data, capsys
     assert "ours (advected)" not in out       # the service serves no carried points there
     row = next(line for line in out.splitlines()
                if line.startswith("| pair (no corr.) |") and "steps" not in line
-               and line.count("|") == 9)
+               and line.count("|") == 10)
     assert float(row.split("|")[4]) > 0       # the source carried by V alone: a distance
+    assert row.split("|")[-2].strip().endswith("of 5")  # the implicit mesh's in-betweens
 
 
 def test_cloud_benchmark_scores_both_meshes_and_the_carried_cloud(shared_data, capsys):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from core.metrics import chamfer_hausdorff, torn_share
+from core.metrics import chamfer_hausdorff, extra_pieces, torn_share
 
 
 def _sphere_points(n: int = 3000, seed: int = 0) -> np.ndarray:
@@ -55,3 +55,14 @@ def test_a_patch_sent_to_the_wrong_places_is_torn():
 def test_torn_share_needs_the_same_points_before_and_after():
     with pytest.raises(ValueError):
         torn_share(np.zeros((10, 3)), np.zeros((9, 3)))
+
+
+def test_extra_pieces_count_what_breaks_off_and_not_specks():
+    body = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    foot = trimesh.creation.icosphere(subdivisions=2, radius=0.15)
+    speck = trimesh.creation.icosphere(subdivisions=1, radius=0.02)
+    foot.apply_translation([1.0, 0, 0])
+    speck.apply_translation([0, 1.0, 0])
+    assert extra_pieces(body.vertices, body.faces) == 0
+    both = trimesh.util.concatenate([body, foot, speck])
+    assert extra_pieces(both.vertices, both.faces) == 1
