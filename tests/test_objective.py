@@ -57,7 +57,7 @@ def test_the_ramp_holds_each_carried_sample_to_its_share_of_where_the_flow_ends(
     """With ``flow_level_ramp`` a sample carried to level s is held to s × its level at
     s = 1 (detached), zero only at s = 1, and the level-set residual allows the path that
     constant rate."""
-    cfg, net, batch = _setup()
+    _, net, batch = _setup()
     cfg = TrainConfig(flow_level_ramp=True)
     terms = step_losses(net, batch, cfg, coupling=1.0, train_velocity=True)
     flowing = Rows.cat([batch.match, batch.src_surface, batch.src_near])
