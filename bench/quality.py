@@ -2,10 +2,10 @@
 
     python -m bench.quality --data ../shared/data/human-13k
         [--scenarios pair,sequence,large,non_isometric,partial,topology,scans]
-        [--budget 120] [--fraction 0.1] [--resolution 128]
+        [--budget 120 | --steps N] [--fraction 0.1] [--resolution 128]
         [--correspondences truth|estimated|both|none] [--pictures bench/out]
         [--weight NAME=VALUE]...  (e.g. distortion=0.2, the weights before 2026-12-17)
-        [--flow-level-ramp]
+        [--flow-level-ramp] [--distance-flow WEIGHT]
 
 For each scenario it trains one model, with the ground-truth correspondences subsampled to
 ``--fraction`` or with estimated ones, and prints markdown tables: CD (×10⁴), HD (×10²),
@@ -17,7 +17,9 @@ the last keyframe against their true positions (with landing, ``core.landing``, 
 flow alone; the in-between rows list both advected meshes too), CD/HD of the carried source
 mesh against the last keyframe, and at how many in-betweens (every time scored, where there
 are none) the implicit mesh is in pieces (a second one over 1% of its area: for the topology
-pair the box is one). ``scans`` is the paper's S/R setting: train on the meshes of keys
+pair the box is one), and in brackets at how many captured ones a piece lies a median of over
+10 cm from the true body (``metrics.pieces_apart``: φ's zero set in empty space, not a limb
+let go). ``scans`` is the paper's S/R setting: train on the meshes of keys
 0→1, then carry the depth scan of key 0 (never trained on) with V and score it against its
 true positions at key 1. Definitions in docs/metrics.md; units are metres. With
 ``--pictures`` a PNG per scenario shows frames side by side, coloured by error.
@@ -28,7 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +43,12 @@ from core.advect import advect_normalised
 from core.frames import Frame, deform, frame_at
 from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
                             subsample_correspondence)
-from core.metrics import (extra_pieces, mesh_chamfer_hausdorff, rmse, surface_area,
-                          surface_area_std)
+from core.metrics import (extra_pieces, mesh_chamfer_hausdorff, pieces_apart, rmse,
+                          surface_area, surface_area_std)
 from core.train import train
 
 ALL = "pair,sequence,large,non_isometric,partial,topology,scans"
+PIECE_APART_M = 0.10   # a piece further than this from the true body is in empty space
 
 
 @dataclass
@@ -129,8 +132,10 @@ def points_on_mesh(verts: np.ndarray, faces: np.ndarray, gt) -> np.ndarray:
 
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
         matches: str = "truth", pictures: Path | None = None,
-        weights: dict[str, float] | None = None, ramp: bool = False) -> dict:
-    """``matches``: "truth" (``fraction`` of the true ones), "estimated" or "none"."""
+        weights: dict[str, float] | None = None, ramp: bool = False,
+        distance_flow: float | None = None, steps: int | None = None) -> dict:
+    """``matches``: "truth" (``fraction`` of the true ones), "estimated" or "none";
+    ``steps`` per pair replaces the time budget."""
     rng = np.random.default_rng(seed)
     kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
     corr = {"estimated": lambda: [None] * (len(kfs) - 1),
@@ -139,8 +144,12 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             }[matches]()
     name = sc.name + {"truth": "", "estimated": " (estimated corr.)",
                       "none": " (no corr.)"}[matches]
-    cfg = TrainConfig(budget_s=budget * (len(kfs) - 1), steps=100000,
-                      seed=seed, flow_level_ramp=ramp).with_regularisers(**(weights or {}))
+    n_pairs = len(kfs) - 1
+    cfg = TrainConfig(budget_s=None if steps else budget * n_pairs,
+                      steps=steps * n_pairs if steps else 100000, seed=seed,
+                      flow_level_ramp=ramp).with_regularisers(**(weights or {}))
+    if distance_flow is not None:
+        cfg = replace(cfg, weights=replace(cfg.weights, distance_flow=distance_flow))
     t0 = time.perf_counter()
     try:
         result = train(Sequence(kfs, sc.key_times, corr), cfg)
@@ -156,6 +165,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
 
     eval_times = list(sc.gt_times)
     split = []      # per in-between (every time scored when there are none): a piece off?
+    apart = []      # per captured in-between: a piece away from the true body?
     area_times = sorted(set(eval_times) | set(sc.key_times.tolist())) if eval_times else \
         list(np.linspace(sc.key_times[0], sc.key_times[-1], 6))
     for t in area_times:
@@ -165,6 +175,9 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
         imp = frame_at(model, t, "mesh", resolution=resolution)
         if t in eval_times or not eval_times:
             split.append(extra_pieces(imp.vertices, imp.faces) > 0)
+        if t in eval_times:
+            apart.append(pieces_apart(imp.vertices, imp.faces, sc.gt_verts[eval_times.index(t)],
+                                      PIECE_APART_M) > 0)
         candidates = [("ours (implicit)", imp.vertices, imp.faces),
                       ("nearest keyframe", sc.keyframes[near], sc.faces[near])]
         if sc.same_topology:
@@ -200,7 +213,8 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             "RMSE cm": 100 * float(np.mean(vals["rmse"])) if "rmse" in vals else None,
         }
     out = {"scenario": name, "train_s": train_s, "steps": result.steps, "methods": summary,
-           "split_frames": f"{sum(split)} of {len(split)}", **end}
+           "split_frames": f"{sum(split)} of {len(split)}"
+                           + (f" ({sum(apart)})" if eval_times else ""), **end}
     if pictures is not None and not model.unmatched_pairs:
         from bench.pictures import scenario_picture
         out["picture"] = str(scenario_picture(sc, model, pictures / f"{sc.name}"
@@ -266,7 +280,7 @@ def table(results: list[dict]) -> str:
     out.append("")
     out.append("| scenario | train (s) | steps | source carried to the end: P-RMSE (cm) "
                "| flow only | CD ×10⁴ | HD ×10² | scan carried (S/R): P-RMSE (cm), not moved "
-               "| implicit mesh in pieces |")
+               "| implicit mesh in pieces (a piece away from the body) |")
     out.append("|---|---|---|---|---|---|---|---|---|")
     for r in results:
         if "refused" in r:
@@ -287,6 +301,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--budget", type=float, default=120.0,
                     help="training seconds per pair of keyframes (a sequence of K keyframes "
                          "gets K-1 times this)")
+    ap.add_argument("--steps", type=int,
+                    help="optimiser steps per pair instead of --budget: comparisons on a "
+                         "shared machine, whose speed varies, then see the same training")
     ap.add_argument("--fraction", type=float, default=0.1)
     ap.add_argument("--correspondences", choices=["truth", "estimated", "both", "none"],
                     default="truth",
@@ -301,6 +318,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="re-weigh a regulariser of V, as `fourdeform train --weight`")
     ap.add_argument("--flow-level-ramp", action="store_true",
                     help="train with TrainConfig.flow_level_ramp (docs/method.md, *Losses*)")
+    ap.add_argument("--distance-flow", type=float, metavar="WEIGHT",
+                    help="weight of the distance term between the keyframes, a setting "
+                         "off by default (100: as the keyframes' own; docs/method.md, *Losses*)")
     args = ap.parse_args(argv)
     weights = parse_weights(args.weight)
     if not args.data.exists():
@@ -310,7 +330,8 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.scenarios.split(","):
         for matches in modes:
             r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
-                    args.seed, matches, args.pictures, weights, args.flow_level_ramp)
+                    args.seed, matches, args.pictures, weights, args.flow_level_ramp,
+                    args.distance_flow, args.steps)
             results.append(r)
             print(table([r]), flush=True)
     print("\n" + table(results))

@@ -65,6 +65,10 @@ class LossWeights:
     eikonal: float = 10.0            # (‖∇φ‖ − 1)² on near-surface and box samples
     surface_area: float = 1.0        # exp(−a|φ|) on box samples (minimal area)
     distance: float = 100.0          # truncated unsigned distance on box samples at keyframes
+    # The same between the keyframes, to the surface the flow carries there (``core.train``).
+    # A setting, off: it did not take the sequence's implicit mesh out of pieces
+    # (docs/method.md, *Losses*); 100, as the keyframes' term, turns it on.
+    distance_flow: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -104,6 +108,8 @@ class TrainConfig:
     batch_box: int = 512             # uniform box samples per step
     batch_box_keyframe: int = 128    # box samples per keyframe side with known distance
     distance_truncation: float = 0.1
+    carried_points: int = 2048       # per keyframe side: the surface carried along the flow
+    carried_refresh: int = 25        # steps between carrying it again, through V as it is
     smoothness_stride: int = 4       # ΔV on every n-th flow point (and all box samples)
     max_pairs_per_step: int = 4      # long sequences draw this many pairs per step
     pool_size: int = 20000           # surface samples drawn once per keyframe

@@ -72,6 +72,21 @@ def extra_pieces(vertices: np.ndarray, faces: np.ndarray, share: float = 0.01) -
     return max(0, sum(a > share * sum(areas) for a in areas) - 1)
 
 
+def pieces_apart(vertices: np.ndarray, faces: np.ndarray, reference: np.ndarray,
+                 distance: float, share: float = 0.01) -> int:
+    """Of ``extra_pieces``, those whose vertices lie a median of over ``distance`` from the
+    ``reference`` points (the true surface): zero sets of φ in empty space, not a limb
+    let go of its body."""
+    parts = trimesh.Trimesh(vertices, faces, process=False).split(only_watertight=False)
+    if len(parts) < 2:
+        return 0
+    total = sum(p.area for p in parts)
+    extra = sorted(parts, key=lambda p: p.area)[:-1]
+    tree = cKDTree(np.asarray(reference, np.float64))
+    return sum(p.area > share * total and float(np.median(tree.query(p.vertices)[0])) > distance
+               for p in extra)
+
+
 def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(((np.asarray(a) - np.asarray(b)) ** 2).sum(-1).mean()))
 

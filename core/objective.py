@@ -51,6 +51,9 @@ class Batch:
     key_box: Rows             # box samples at a keyframe (s = 0 or 1) ...
     key_box_s: Tensor
     key_box_dist: Tensor      # ... with their unsigned distance to it
+    flow_box: Rows            # box samples at times between the keyframes ...
+    flow_box_s: Tensor
+    flow_box_dist: Tensor     # ... with their distance to the pair's surface carried there
     level_s: list[float]      # the flow's time levels this step, 0 … 1 (``level_times``)
 
 
@@ -67,14 +70,22 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
     # One list per Batch field, filled pair by pair and concatenated at the end.
     parts: dict[str, list] = {name: [] for name in (
         "match", "match_target", "match_weight", "src_surface", "src_normals",
-        "src_from_mesh", "src_near",
-        "tgt_surface", "tgt_normals", "tgt_near", "key_box", "key_box_s", "key_box_dist")}
+        "src_from_mesh", "src_near", "tgt_surface", "tgt_normals", "tgt_near",
+        "key_box", "key_box_s", "key_box_dist", "flow_box", "flow_box_s", "flow_box_dist")}
     for p in pairs:
         for pool, side in ((p.source, 0.0), (p.target, 1.0)):
             x = box_samples(lo, hi, n_key_box, gen)
             parts["key_box"].append(tag(x, p))
             parts["key_box_s"].append(torch.full((len(x),), side))
             parts["key_box_dist"].append(pool.distance(x))
+        if p.carried is not None and cfg.weights.distance_flow > 0:
+            strata = max(1, cfg.flow_steps - 1)
+            for i in range(strata):  # one time in each stratum of (0, 1), drawn anew
+                s = (i + float(torch.rand((), generator=gen))) / strata
+                x = box_samples(lo, hi, n_key_box, gen)
+                parts["flow_box"].append(tag(x, p))
+                parts["flow_box_s"].append(torch.full((len(x),), s))
+                parts["flow_box_dist"].append(p.carried.distance(x, s))
         i = draw_weighted(p.match_draw, len(p.match_source), n_match, gen)
         parts["match"].append(tag(p.match_source[i], p))
         parts["match_target"].append(p.match_target[i])
@@ -94,9 +105,11 @@ def draw_batch(pairs: list[PairData], cfg: TrainConfig, lo: Tensor, hi: Tensor,
             parts[f"{side}_near"].append(tag(near_samples(pool, k, gen), p))
     box_pairs = torch.tensor([p.index for p in pairs])[draw(len(pairs), cfg.batch_box, gen)]
     box = Rows(box_samples(lo, hi, cfg.batch_box, gen), box_pairs)
+    empty = {"flow_box": [Rows(torch.zeros(0, 3), torch.zeros(0, dtype=torch.long))],
+             "flow_box_s": [torch.zeros(0)], "flow_box_dist": [torch.zeros(0)]}
     joined = {name: Rows.cat(v) if isinstance(v[0], Rows) else
               _cat_or_none(v) if name.endswith("normals") else torch.cat(v)
-              for name, v in parts.items()}
+              for name, v in ((n, v or empty[n]) for n, v in parts.items())}
     return Batch(**joined, box=box, box_s=torch.rand(cfg.batch_box, generator=gen),
                  level_s=level_times(cfg, gen))
 
@@ -164,8 +177,16 @@ def flow_back(net: FourDeformNet, y1: Tensor, code: Tensor, cfg: TrainConfig) ->
 def carry(net: FourDeformNet, y: Tensor, code: Tensor, cfg: TrainConfig,
           backward: bool = False) -> Tensor:
     """Integrate V across the pair, s = 0 → 1 (or 1 → 0), as training does; values only."""
+    return carry_levels(net, y, code, cfg, backward)[-1]
+
+
+def carry_levels(net: FourDeformNet, y: Tensor, code: Tensor, cfg: TrainConfig,
+                 backward: bool = False) -> list[Tensor]:
+    """``carry``'s positions after each of its steps: at s = 1/n, 2/n, … 1 (backward:
+    (n−1)/n, … 0)."""
     n = cfg.flow_steps
     h = (-1.0 if backward else 1.0) / n
+    out = []
     for j in range(n):
         s = (1.0 if backward else 0.0) + j * h
         v = net.v(y, torch.tensor(s), code)
@@ -173,7 +194,8 @@ def carry(net: FourDeformNet, y: Tensor, code: Tensor, cfg: TrainConfig,
             y = y + h * v
         else:
             y = y + h * net.v(y + 0.5 * h * v, torch.tensor(s + 0.5 * h), code)
-    return y
+        out.append(y)
+    return out
 
 
 def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: float,
@@ -230,6 +252,8 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
         "box": (batch.box, batch.box_s),
         "key_box": (batch.key_box, batch.key_box_s),
     }
+    if couple and len(batch.flow_box.x):
+        blocks["flow_box"] = (batch.flow_box, batch.flow_box_s)
     later = [f"level_{j}" for j in range(1, len(flow.levels))] if couple else []
     for name, x, s in zip(later, flow.levels[1:], flow.s[1:]):
         blocks[name] = (Rows(x, flowing.pair), torch.full((len(x),), s))
@@ -252,6 +276,12 @@ def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: fl
     out["distance"] = L.distance_loss(phi["key_box"], batch.key_box_dist,
                                       cfg.distance_truncation)
     eik_grads = [grad["flowing"][near], grad["tgt_near"], grad["box"], grad["key_box"]]
+    if "flow_box" in phi:
+        # Between the keyframes only the eikonal and area terms reached empty space, and φ
+        # kept zero sets there, blobs far from any surface (docs/method.md, *Networks*).
+        out["distance_flow"] = L.distance_loss(phi["flow_box"], batch.flow_box_dist,
+                                               cfg.distance_truncation)
+        eik_grads.append(grad["flow_box"])
 
     if couple:
         levels = ["flowing"] + later
@@ -345,7 +375,7 @@ def _phi_on_blocks(net: FourDeformNet, blocks: dict[str, tuple[Rows, Tensor]]
     return tuple(dict(zip(blocks, torch.split(t, sizes))) for t in (phi, grad, dphi_ds))
 
 
-COUPLED_TERMS = ("surface_flow", "level_set", "stretching", "normals_flow")
+COUPLED_TERMS = ("surface_flow", "level_set", "stretching", "normals_flow", "distance_flow")
 
 
 def total_loss(terms: dict[str, Tensor], cfg: TrainConfig, coupling: float) -> Tensor:

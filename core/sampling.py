@@ -35,6 +35,25 @@ class SurfacePool:
 
 
 @dataclass
+class CarriedSurface:
+    """A pair's surface along the flow as V carries it so far: keyframe k's samples carried
+    forward and keyframe k+1's carried back, both at s = j/n for j = 0 … n."""
+
+    levels: Tensor            # (n + 1, N, 3)
+
+    def at(self, s: float) -> Tensor:
+        """The samples at any s in [0, 1], each moved linearly between its two levels."""
+        n = len(self.levels) - 1
+        j = min(int(s * n), n - 1)
+        w = s * n - j
+        return (1.0 - w) * self.levels[j] + w * self.levels[j + 1]
+
+    def distance(self, x: Tensor, s: float) -> Tensor:
+        """Unsigned distance from each row of ``x`` to the samples at ``s``."""
+        return torch.cdist(x, self.at(s)).min(dim=1).values
+
+
+@dataclass
 class PairData:
     """Everything one step needs for pair p = (k, k+1), in normalised coordinates."""
 
@@ -51,6 +70,9 @@ class PairData:
     partial: bool = False     # a whole against a part of it (``partial.is_partial_pair``)
     cover_source: Tensor | None = None    # (C, 3)
     cover_target: Tensor | None = None    # (C, 3)
+    # Its surface along the flow, refreshed during coupling (``Trainer.update_carried``): what
+    # box samples between the keyframes are measured against. None before the first refresh.
+    carried: CarriedSurface | None = None
 
     @property
     def estimated_with_cloud(self) -> bool:

@@ -30,9 +30,9 @@ from .keyframes import Keyframe, Normalisation, Sequence
 from .landing import PairLanding
 from .model import FourDeformNet, ShapeModel, Timeline
 from .normals import oriented_normals
-from .objective import carry, draw_batch, step_losses, total_loss
+from .objective import carry, carry_levels, draw_batch, step_losses, total_loss
 from .runtime import configure_torch
-from .sampling import PairData, pair_data, surface_pool
+from .sampling import CarriedSurface, PairData, pair_data, surface_pool
 
 CHECKPOINT_VERSION = 1
 
@@ -190,6 +190,9 @@ class Trainer:
             self.update_coverage()
             while self.coverage_done < len(checks) and p >= checks[self.coverage_done]:
                 self.coverage_done += 1
+        if coupling > 0 and train_velocity and self.step % self.cfg.carried_refresh == 0 \
+                and self.cfg.weights.distance_flow > 0:
+            self.update_carried()
         batch = draw_batch(self._pairs_for_step(), self.cfg, self.data.box_lo,
                            self.data.box_hi, self.gen)
         terms = step_losses(self.net, batch, self.cfg, coupling, train_velocity,
@@ -228,10 +231,32 @@ class Trainer:
                                                      diameter)
             pair.cover_source, pair.cover_target = src[s_idx], tgt[t_idx]
 
-    def _cover_rows(self, pair: int, n: int, side: int) -> np.ndarray:
-        """The pool rows a pair's coverage checks use, the same at every check."""
+    @torch.no_grad()
+    def update_carried(self) -> None:
+        """Each pair's surface along the flow through V as trained so far: keyframe k
+        carried forward, as the surface-along-the-flow term holds φ to, and the parts of
+        keyframe k+1 it does not reach (further than twice the distance truncation from
+        where it ends: what a partial source lacks) carried back. Not all of k+1 carried
+        back: where the flow misses k+1, the two would ask φ for two surfaces in between."""
+        for pair in self.data.pairs:
+            paths = []
+            for side, pool in enumerate((pair.source, pair.target)):
+                rows = self._cover_rows(pair.index, len(pool), side, self.cfg.carried_points)
+                x = pool.points[rows]
+                code = self.net.pair_code(torch.full((len(x),), pair.index, dtype=torch.long))
+                path = [x] + carry_levels(self.net, x, code, self.cfg, backward=side == 1)
+                paths.append(torch.stack(path if side == 0 else path[::-1]))
+            forward, back = paths
+            unreached = torch.cdist(back[-1], forward[-1]).min(dim=1).values > \
+                2.0 * self.cfg.distance_truncation
+            pair.carried = CarriedSurface(torch.cat([forward, back[:, unreached]], dim=1))
+
+    def _cover_rows(self, pair: int, n: int, side: int,
+                    size: int = coverage.POINTS) -> np.ndarray:
+        """The pool rows a pair's coverage checks (or its carried surface) use, the same at
+        every check."""
         rng = np.random.default_rng([self.cfg.seed, pair, side])
-        return np.sort(rng.choice(n, min(n, coverage.POINTS), replace=False))
+        return np.sort(rng.choice(n, min(n, size), replace=False))
 
     def run(self, on_progress: ProgressCallback | None = None,
             on_checkpoint: CheckpointCallback | None = None,
@@ -280,6 +305,8 @@ class Trainer:
             "elapsed": self.elapsed,
             "coverage_done": self.coverage_done,
             "cover": [(p.cover_source, p.cover_target) for p in self.data.pairs],
+            "carried": [None if p.carried is None else p.carried.levels
+                        for p in self.data.pairs],
         }, buf)
         return buf.getvalue()
 
@@ -298,6 +325,8 @@ class Trainer:
         self.coverage_done = int(state.get("coverage_done", 0))
         for pair, (src, tgt) in zip(self.data.pairs, state.get("cover", [])):
             pair.cover_source, pair.cover_target = src, tgt
+        for pair, levels in zip(self.data.pairs, state.get("carried", [])):
+            pair.carried = None if levels is None else CarriedSurface(levels)
 
 
 def train(sequence: Sequence, cfg: TrainConfig | None = None,

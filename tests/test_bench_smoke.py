@@ -116,7 +116,8 @@ def test_quality_benchmark_measures_training_without_matches(shared_data, capsys
                if line.startswith("| pair (no corr.) |") and "steps" not in line
                and line.count("|") == 10)
     assert float(row.split("|")[4]) > 0       # the source carried by V alone: a distance
-    assert row.split("|")[-2].strip().endswith("of 5")  # the implicit mesh's in-betweens
+    # At how many of the 5 in-betweens the implicit mesh is in pieces (away from the body)
+    assert re.fullmatch(r"\d of 5 \(\d\)", row.split("|")[-2].strip())
 
 
 def test_cloud_benchmark_scores_both_meshes_and_the_carried_cloud(shared_data, capsys):

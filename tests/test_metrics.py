@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from core.metrics import chamfer_hausdorff, extra_pieces, torn_share
+from core.metrics import chamfer_hausdorff, extra_pieces, pieces_apart, torn_share
 
 
 def _sphere_points(n: int = 3000, seed: int = 0) -> np.ndarray:
@@ -66,3 +66,21 @@ def test_extra_pieces_count_what_breaks_off_and_not_specks():
     assert extra_pieces(body.vertices, body.faces) == 0
     both = trimesh.util.concatenate([body, foot, speck])
     assert extra_pieces(both.vertices, both.faces) == 1
+
+
+def test_pieces_apart_are_those_away_from_the_true_surface():
+    body = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    limb = trimesh.creation.icosphere(subdivisions=2, radius=0.15)
+    blob = limb.copy()
+    limb.apply_translation([0.6, 0, 0])    # broken off, but on the true body's arm
+    blob.apply_translation([0, 1.5, 0])    # in empty space
+    arm = trimesh.creation.cylinder(radius=0.15, height=0.6, sections=32)
+    arm.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    arm.apply_translation([0.6, 0, 0])
+    truth = np.concatenate([body.sample(4000), arm.sample(2000)])
+    both = trimesh.util.concatenate([body, limb])
+    assert extra_pieces(both.vertices, both.faces) == 1
+    assert pieces_apart(both.vertices, both.faces, truth, distance=0.05) == 0
+    three = trimesh.util.concatenate([body, limb, blob])
+    assert pieces_apart(three.vertices, three.faces, truth, distance=0.05) == 1
+    assert pieces_apart(body.vertices, body.faces, truth, distance=0.05) == 0

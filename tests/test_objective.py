@@ -6,12 +6,12 @@ import torch
 import trimesh
 
 from core import losses as L
-from core.config import TrainConfig
+from core.config import LossWeights, TrainConfig
 from core.keyframes import Keyframe, PairCorrespondence
 from core.model import FourDeformNet
 from core.objective import (Flow, Rows, _carried_normals, draw_batch, level_times, rollout,
                             step_losses)
-from core.sampling import pair_data, surface_pool
+from core.sampling import CarriedSurface, pair_data, surface_pool
 
 
 def _setup():
@@ -243,3 +243,87 @@ def test_acceleration_is_on_by_default_only_where_a_cloud_pair_has_estimated_mat
     # And the term is then taken from the first step.
     cfg = TrainConfig(pool_size=500, steps=12, budget_s=None)
     assert "acceleration" in Trainer(prepare(seq, cfg), cfg).train_step().losses
+
+
+def test_box_samples_between_the_keyframes_are_fit_to_their_distance_from_the_carried_surface():
+    _, net, _ = _setup()
+    cfg = TrainConfig(weights=LossWeights(distance_flow=100.0))
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    kfs = [Keyframe(np.asarray(m.vertices), np.asarray(m.faces)),
+           Keyframe(np.asarray(m.vertices) + [0.2, 0, 0], np.asarray(m.faces))]
+    rng = np.random.default_rng(0)
+    pools = [surface_pool(k, 2000, cfg.near_knn, rng) for k in kfs]
+    pair = pair_data(0, kfs[0], kfs[1], pools[0], pools[1], PairCorrespondence.none())
+    lo, hi = torch.tensor([-1.0] * 3), torch.tensor([1.0] * 3)
+    # Before the flow has carried anything there is nothing to measure against.
+    assert len(draw_batch([pair], cfg, lo, hi, torch.Generator().manual_seed(1)).flow_box.x) == 0
+    shift = torch.tensor([0.2, 0, 0])
+    pair.carried = CarriedSurface(torch.stack([pools[0].points + shift * j / 4
+                                               for j in range(5)]))
+    batch = draw_batch([pair], cfg, lo, hi, torch.Generator().manual_seed(1))
+    # One time drawn in each third of (0, 1), not the flow's fixed levels.
+    times = sorted(set(batch.flow_box_s.tolist()))
+    assert len(times) == 3 and all(i / 3 < s < (i + 1) / 3 for i, s in enumerate(times))
+    assert not {0.25, 0.5, 0.75} & set(times)
+    # Each row's distance is to the surface at its own time: the sphere moved 0.2 s along x
+    # (up to the spacing of the carried samples).
+    centre = batch.flow_box_s.unsqueeze(-1) * shift
+    exact = ((batch.flow_box.x - centre).norm(dim=-1) - 0.3).abs()
+    assert (batch.flow_box_dist - exact).abs().max() < 0.03
+    terms = step_losses(net, batch, cfg, coupling=1.0, train_velocity=True)
+    with torch.no_grad():
+        phi = net.phi(batch.flow_box.x, batch.flow_box_s.unsqueeze(-1),
+                      net.pair_code(batch.flow_box.pair))
+    torch.testing.assert_close(terms["distance_flow"].detach(),
+                               L.distance_loss(phi, batch.flow_box_dist, cfg.distance_truncation),
+                               rtol=1e-5, atol=1e-7)
+    # A coupled term: not taken while φ and V are still apart, nor by default (weight 0).
+    assert "distance_flow" not in step_losses(net, batch, cfg, 0.0, True)
+    assert len(draw_batch([pair], TrainConfig(), lo, hi,
+                          torch.Generator().manual_seed(1)).flow_box.x) == 0
+
+
+def test_the_surface_carried_between_the_keyframes_is_keyframe_k_and_what_it_does_not_reach():
+    """Under a V that translates keyframe 0 onto keyframe 1's body, keyframe 0 carried
+    forward lies on the moved sphere at every time; of keyframe 1 only the part keyframe 0
+    lacks (a small ball) is carried back, and it too moves with V."""
+    from core.keyframes import Sequence
+    from core.train import Trainer, prepare
+
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=0.1)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    target = trimesh.util.concatenate([trimesh.Trimesh(v + [0.2, 0, 0], f, process=False),
+                                       ball.apply_translation([0.2, 0.8, 0])])
+    idx = np.arange(len(v))
+    cfg = TrainConfig(pool_size=2000, carried_points=500, steps=100, budget_s=None,
+                      weights=LossWeights(distance_flow=100.0))
+    prepared = prepare(Sequence([Keyframe(v, f), Keyframe(target.vertices, target.faces)],
+                                None, [PairCorrespondence(idx, idx)]), cfg)
+    trainer = Trainer(prepared, cfg)
+    norm = prepared.normalisation
+    c0, c1, b1 = (torch.tensor(norm.forward(c), dtype=torch.float32)
+                  for c in ([0.0, 0, 0], [0.2, 0, 0], [0.2, 0.8, 0]))
+    trainer.net.v = lambda x, s, code: (c1 - c0).expand_as(x)
+    trainer.update_carried()
+    carried = prepared.pairs[0].carried
+    assert carried.levels.shape[0] == cfg.flow_steps + 1
+    assert 500 < carried.levels.shape[1] < 600   # keyframe 0's 500, and the ball's share
+    for s in (0.0, 0.25, 0.4, 0.5, 0.9, 1.0):
+        x = carried.at(s)
+        on_body = (x[:500] - (c0 + s * (c1 - c0))).norm(dim=-1) - 0.3 * norm.scale
+        on_ball = (x[500:] - (b1 - (1 - s) * (c1 - c0))).norm(dim=-1) - 0.1 * norm.scale
+        assert on_body.abs().max() < 0.006 and on_ball.abs().max() < 0.006, s
+    # A checkpoint keeps them, so a resumed run measures against the same surface.
+    blob = trainer.checkpoint()
+    prepared.pairs[0].carried = None
+    Trainer(prepared, cfg).restore(blob)
+    torch.testing.assert_close(prepared.pairs[0].carried.levels, carried.levels)
+    # Training carries it anew every ``carried_refresh`` steps once φ and V are coupled.
+    fresh = Trainer(prepared, cfg)
+    prepared.pairs[0].carried = None
+    assert "distance_flow" not in fresh.train_step().losses and \
+        prepared.pairs[0].carried is None  # the warm-up: nothing carried yet
+    fresh.step = 2 * cfg.carried_refresh
+    assert "distance_flow" in fresh.train_step().losses
+    assert prepared.pairs[0].carried is not None
