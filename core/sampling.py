@@ -37,7 +37,8 @@ class SurfacePool:
 @dataclass
 class CarriedSurface:
     """A pair's surface along the flow as V carries it so far: keyframe k's samples carried
-    forward and keyframe k+1's carried back, both at s = j/n for j = 0 … n."""
+    forward and those of keyframe k+1 that k does not reach carried back, all at s = j/n
+    for j = 0 … n (``Trainer.update_carried``)."""
 
     levels: Tensor            # (n + 1, N, 3)
 
