@@ -175,9 +175,9 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
         imp = frame_at(model, t, "mesh", resolution=resolution)
         if t in eval_times or not eval_times:
             split.append(extra_pieces(imp.vertices, imp.faces) > 0)
-        if t in eval_times:
-            apart.append(pieces_apart(imp.vertices, imp.faces, sc.gt_verts[eval_times.index(t)],
-                                      PIECE_APART_M) > 0)
+        if t in eval_times:  # a mesh in one piece has none apart: split it once only then
+            apart.append(split[-1] and pieces_apart(
+                imp.vertices, imp.faces, sc.gt_verts[eval_times.index(t)], PIECE_APART_M) > 0)
         candidates = [("ours (implicit)", imp.vertices, imp.faces),
                       ("nearest keyframe", sc.keyframes[near], sc.faces[near])]
         if sc.same_topology:

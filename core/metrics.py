@@ -67,9 +67,7 @@ def surface_area_std(areas: list[float] | np.ndarray) -> float:
 def extra_pieces(vertices: np.ndarray, faces: np.ndarray, share: float = 0.01) -> int:
     """Connected pieces of a mesh besides its largest, counting those over ``share`` of its
     area (a foot broken off a leg counts; marching cubes' specks do not)."""
-    parts = trimesh.Trimesh(vertices, faces, process=False).split(only_watertight=False)
-    areas = [p.area for p in parts]
-    return max(0, sum(a > share * sum(areas) for a in areas) - 1)
+    return len(_extra_parts(vertices, faces, share))
 
 
 def pieces_apart(vertices: np.ndarray, faces: np.ndarray, reference: np.ndarray,
@@ -77,14 +75,18 @@ def pieces_apart(vertices: np.ndarray, faces: np.ndarray, reference: np.ndarray,
     """Of ``extra_pieces``, those whose vertices lie a median of over ``distance`` from the
     ``reference`` points (the true surface): zero sets of φ in empty space, not a limb
     let go of its body."""
-    parts = trimesh.Trimesh(vertices, faces, process=False).split(only_watertight=False)
-    if len(parts) < 2:
+    extra = _extra_parts(vertices, faces, share)
+    if not extra:
         return 0
-    total = sum(p.area for p in parts)
-    extra = sorted(parts, key=lambda p: p.area)[:-1]
     tree = cKDTree(np.asarray(reference, np.float64))
-    return sum(p.area > share * total and float(np.median(tree.query(p.vertices)[0])) > distance
-               for p in extra)
+    return sum(float(np.median(tree.query(p.vertices)[0])) > distance for p in extra)
+
+
+def _extra_parts(vertices: np.ndarray, faces: np.ndarray, share: float) -> list[trimesh.Trimesh]:
+    """The connected pieces over ``share`` of the mesh's area, its largest left out."""
+    parts = trimesh.Trimesh(vertices, faces, process=False).split(only_watertight=False)
+    total = sum(p.area for p in parts)
+    return sorted((p for p in parts if p.area > share * total), key=lambda p: p.area)[:-1]
 
 
 def rmse(a: np.ndarray, b: np.ndarray) -> float:
