@@ -6,6 +6,7 @@
         [--correspondences truth|estimated|both|none] [--pictures bench/out]
         [--weight NAME=VALUE]...  (e.g. distortion=0.2, the weights before 2026-12-17)
         [--flow-level-ramp] [--distance-flow WEIGHT]
+        [--config FIELD=VALUE]...  (any TrainConfig field, e.g. weights.matching=1000)
 
 For each scenario it trains one model, with the ground-truth correspondences subsampled to
 ``--fraction`` or with estimated ones, and prints markdown tables: CD (×10⁴), HD (×10²),
@@ -133,9 +134,10 @@ def points_on_mesh(verts: np.ndarray, faces: np.ndarray, gt) -> np.ndarray:
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
         matches: str = "truth", pictures: Path | None = None,
         weights: dict[str, float] | None = None, ramp: bool = False,
-        distance_flow: float | None = None, steps: int | None = None) -> dict:
+        distance_flow: float | None = None, steps: int | None = None,
+        fields: list[str] | None = None) -> dict:
     """``matches``: "truth" (``fraction`` of the true ones), "estimated" or "none";
-    ``steps`` per pair replaces the time budget."""
+    ``steps`` per pair replaces the time budget; ``fields``: ``with_fields`` items."""
     rng = np.random.default_rng(seed)
     kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
     corr = {"estimated": lambda: [None] * (len(kfs) - 1),
@@ -150,6 +152,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
                       flow_level_ramp=ramp).with_regularisers(**(weights or {}))
     if distance_flow is not None:
         cfg = replace(cfg, weights=replace(cfg.weights, distance_flow=distance_flow))
+    cfg = with_fields(cfg, fields or [])
     t0 = time.perf_counter()
     try:
         result = train(Sequence(kfs, sc.key_times, corr), cfg)
@@ -220,6 +223,35 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
         out["picture"] = str(scenario_picture(sc, model, pictures / f"{sc.name}"
                                               f"{'' if matches == 'truth' else '-' + matches}.png"))
     return out
+
+
+def with_fields(cfg: TrainConfig, items: list[str]) -> TrainConfig:
+    """``cfg`` with ``FIELD=VALUE`` items set: a top-level field or one of ``weights`` or
+    ``network`` (``weights.matching=1000``), each value read as the type the field holds.
+
+    For experiments on settings the service does not expose; a clear error on a name that is
+    not a field.
+    """
+    for item in items:
+        path, sep, text = item.partition("=")
+        part, _, name = path.strip().rpartition(".")
+        holder = getattr(cfg, part, None) if part else cfg
+        if not sep or part not in ("", "weights", "network") or \
+                not hasattr(holder, "__dataclass_fields__") or \
+                name not in holder.__dataclass_fields__:
+            raise SystemExit(f"--config {item!r}: expected FIELD=VALUE with FIELD a TrainConfig "
+                             f"field, e.g. weights.matching=1000 or network.velocity_hidden=128")
+        current = getattr(holder, name)
+        kind = float if current is None else type(current)
+        try:
+            if kind not in (bool, int, float, str):
+                raise ValueError(f"a {kind.__name__} is not set from the command line")
+            value = text.strip().lower() in ("1", "true", "yes") if kind is bool else kind(text)
+        except ValueError as exc:
+            raise SystemExit(f"--config {item!r}: {exc}") from None
+        holder = replace(holder, **{name: value})
+        cfg = replace(cfg, **{part: holder}) if part else holder
+    return cfg
 
 
 def flow_only(model, make):
@@ -321,8 +353,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--distance-flow", type=float, metavar="WEIGHT",
                     help="weight of the distance term between the keyframes, a setting "
                          "off by default (100: as the keyframes' own; docs/method.md, *Losses*)")
+    ap.add_argument("--config", action="append", metavar="FIELD=VALUE",
+                    help="set any TrainConfig field for an experiment, e.g. weights.matching=1000"
+                         " or network.velocity_hidden=128 (docs/benchmarks.md, *What keeps the "
+                         "flow off its targets*)")
     args = ap.parse_args(argv)
     weights = parse_weights(args.weight)
+    with_fields(TrainConfig(), args.config or [])  # a wrong name fails before any training
     if not args.data.exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
     results = []
@@ -331,7 +368,7 @@ def main(argv: list[str] | None = None) -> None:
         for matches in modes:
             r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
                     args.seed, matches, args.pictures, weights, args.flow_level_ramp,
-                    args.distance_flow, args.steps)
+                    args.distance_flow, args.steps, args.config)
             results.append(r)
             print(table([r]), flush=True)
     print("\n" + table(results))

@@ -5,10 +5,12 @@ from __future__ import annotations
 import re
 
 import numpy as np
+import pytest
 import trimesh
 
 from bench import (clouds, correspondence, figure_clouds, landing, load, quality, speed,
                    turnaround)
+from core.config import TrainConfig
 
 
 def test_speed_benchmark_runs(capsys):
@@ -161,3 +163,16 @@ def test_figure_clouds_know_where_every_point_goes_and_the_benchmark_runs(capsys
                if line.startswith("| 0 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert float(cells[3]) > 0 and float(cells[5]) > 0       # it moved; linear is measured
+
+
+def test_quality_benchmark_sets_any_config_field_and_refuses_a_wrong_one():
+    cfg = quality.with_fields(TrainConfig(), ["weights.matching=1000", "flow_steps=6",
+                                              "network.velocity_hidden=128",
+                                              "weights.acceleration=3", "flow_level_ramp=true"])
+    assert (cfg.weights.matching, cfg.flow_steps, cfg.network.velocity_hidden) == (1000.0, 6, 128)
+    assert cfg.weights.acceleration == 3.0 and cfg.flow_level_ramp is True
+    assert cfg.weights.smoothness == TrainConfig().weights.smoothness  # the rest as they were
+    for bad in ["weights.nothing=1", "matching=1000", "flow_steps=four", "coverage_checks=1",
+                "weights.matching"]:
+        with pytest.raises(SystemExit, match="--config"):
+            quality.with_fields(TrainConfig(), [bad])
