@@ -133,8 +133,7 @@ def points_on_mesh(verts: np.ndarray, faces: np.ndarray, gt) -> np.ndarray:
 
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
         matches: str = "truth", pictures: Path | None = None,
-        weights: dict[str, float] | None = None, ramp: bool = False,
-        distance_flow: float | None = None, steps: int | None = None,
+        weights: dict[str, float] | None = None, steps: int | None = None,
         fields: list[str] | None = None) -> dict:
     """``matches``: "truth" (``fraction`` of the true ones), "estimated" or "none";
     ``steps`` per pair replaces the time budget; ``fields``: ``with_fields`` items."""
@@ -148,10 +147,8 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
                       "none": " (no corr.)"}[matches]
     n_pairs = len(kfs) - 1
     cfg = TrainConfig(budget_s=None if steps else budget * n_pairs,
-                      steps=steps * n_pairs if steps else 100000, seed=seed,
-                      flow_level_ramp=ramp).with_regularisers(**(weights or {}))
-    if distance_flow is not None:
-        cfg = replace(cfg, weights=replace(cfg.weights, distance_flow=distance_flow))
+                      steps=steps * n_pairs if steps else 100000,
+                      seed=seed).with_regularisers(**(weights or {}))
     cfg = with_fields(cfg, fields or [])
     t0 = time.perf_counter()
     try:
@@ -246,12 +243,19 @@ def with_fields(cfg: TrainConfig, items: list[str]) -> TrainConfig:
         try:
             if kind not in (bool, int, float, str):
                 raise ValueError(f"a {kind.__name__} is not set from the command line")
-            value = text.strip().lower() in ("1", "true", "yes") if kind is bool else kind(text)
+            value = _flag(text) if kind is bool else kind(text)
         except ValueError as exc:
             raise SystemExit(f"--config {item!r}: {exc}") from None
         holder = replace(holder, **{name: value})
         cfg = replace(cfg, **{part: holder}) if part else holder
     return cfg
+
+
+def _flag(text: str) -> bool:
+    word = text.strip().lower()
+    if word not in ("true", "false", "1", "0", "yes", "no"):
+        raise ValueError(f"expected true or false, got {text!r}")
+    return word in ("true", "1", "yes")
 
 
 def flow_only(model, make):
@@ -359,7 +363,11 @@ def main(argv: list[str] | None = None) -> None:
                          "flow off its targets*)")
     args = ap.parse_args(argv)
     weights = parse_weights(args.weight)
-    with_fields(TrainConfig(), args.config or [])  # a wrong name fails before any training
+    # The two named settings are shorthands for their fields.
+    fields = (args.config or []) + (["flow_level_ramp=true"] if args.flow_level_ramp else []) \
+        + ([f"weights.distance_flow={args.distance_flow}"] if args.distance_flow is not None
+           else [])
+    with_fields(TrainConfig(), fields)  # a wrong name fails before any training
     if not args.data.exists():
         raise SystemExit(f"data directory {args.data} not found (see ../shared/data/README.md)")
     results = []
@@ -367,8 +375,7 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.scenarios.split(","):
         for matches in modes:
             r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
-                    args.seed, matches, args.pictures, weights, args.flow_level_ramp,
-                    args.distance_flow, args.steps, args.config)
+                    args.seed, matches, args.pictures, weights, args.steps, fields)
             results.append(r)
             print(table([r]), flush=True)
     print("\n" + table(results))

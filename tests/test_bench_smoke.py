@@ -173,6 +173,6 @@ def test_quality_benchmark_sets_any_config_field_and_refuses_a_wrong_one():
     assert cfg.weights.acceleration == 3.0 and cfg.flow_level_ramp is True
     assert cfg.weights.smoothness == TrainConfig().weights.smoothness  # the rest as they were
     for bad in ["weights.nothing=1", "matching=1000", "flow_steps=four", "coverage_checks=1",
-                "weights.matching"]:
+                "weights.matching", "flow_level_ramp=maybe"]:
         with pytest.raises(SystemExit, match="--config"):
             quality.with_fields(TrainConfig(), [bad])
