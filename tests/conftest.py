@@ -23,7 +23,8 @@ SHARED_DATA = Path(os.environ.get("FOURDEFORM_SHARED_DATA",
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 REQUIREMENTS = {
-    "postgres": ("PostgreSQL on 127.0.0.1:5432 (database test)", postgres_available),
+    "postgres": ("PostgreSQL on 127.0.0.1:5432 (database test; test_gwN made per extra worker)",
+                 postgres_available),
     "redis": ("Redis on 127.0.0.1:6379", redis_available),
     "redis-server": ("the redis-server program", lambda: shutil.which("redis-server") is not None),
     "chromium": ("Debian's chromium (scripts/ensure-debian.sh chromium chromium installs it)",

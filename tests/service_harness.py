@@ -12,15 +12,49 @@ import sys
 import time
 from contextlib import closing
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import httpx
 import numpy as np
 import trimesh
+from sqlalchemy.engine import make_url
+
+if TYPE_CHECKING:
+    import psycopg
 
 ROOT = Path(__file__).resolve().parents[1]
-POSTGRES_URL = os.environ.get("FOURDEFORM_TEST_POSTGRES",
-                              "postgresql+psycopg://postgres@127.0.0.1:5432/test")
-REDIS_URL = os.environ.get("FOURDEFORM_TEST_REDIS", "redis://127.0.0.1:6379/15")
+
+# ``make test`` runs the suite in two pytest-xdist workers. Each worker past the first gets a
+# database and a Redis database of its own, so that one test's migrations, table drops,
+# flushes and queued jobs never reach a test running beside it.
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+_BASE_POSTGRES = make_url(os.environ.get("FOURDEFORM_TEST_POSTGRES",
+                                         "postgresql+psycopg://postgres@127.0.0.1:5432/test"))
+_POSTGRES = (_BASE_POSTGRES if not _WORKER
+             else _BASE_POSTGRES.set(database=f"{_BASE_POSTGRES.database}_gw{_WORKER}"))
+POSTGRES_URL = _POSTGRES.render_as_string(hide_password=False)
+_BASE_REDIS = os.environ.get("FOURDEFORM_TEST_REDIS", "redis://127.0.0.1:6379/15")
+_REDIS_DB = (int(_BASE_REDIS.rsplit("/", 1)[1]) - _WORKER) % 16
+REDIS_URL = f"{_BASE_REDIS.rsplit('/', 1)[0]}/{_REDIS_DB}"
+
+
+def postgres_url(port: int | None = None) -> str:
+    """This worker's database URL, optionally through another port (a proxy in front)."""
+    url = _POSTGRES if port is None else _POSTGRES.set(host="127.0.0.1", port=port)
+    return url.render_as_string(hide_password=False)
+
+
+def postgres_address() -> tuple[str, int]:
+    """Where this worker's PostgreSQL listens."""
+    return _POSTGRES.host or "127.0.0.1", _POSTGRES.port or 5432
+
+
+def postgres_connect(base: bool = False, **kw) -> psycopg.Connection:
+    """A psycopg connection to this worker's database (or to the one it was made from)."""
+    import psycopg
+    url = _BASE_POSTGRES if base else _POSTGRES
+    return psycopg.connect(host=url.host or "127.0.0.1", port=url.port or 5432,
+                           user=url.username, password=url.password, dbname=url.database, **kw)
 
 
 def free_port() -> int:
@@ -30,10 +64,17 @@ def free_port() -> int:
 
 
 def postgres_available() -> bool:
+    """PostgreSQL answers, and this worker's database exists (made here if need be)."""
     try:
-        import psycopg
-        with psycopg.connect("host=127.0.0.1 port=5432 user=postgres dbname=test",
-                             connect_timeout=2):
+        if _POSTGRES is not _BASE_POSTGRES:
+            from psycopg import sql
+            with postgres_connect(base=True, autocommit=True, connect_timeout=2) as conn:
+                known = conn.execute("SELECT 1 FROM pg_database WHERE datname = %s",
+                                     (_POSTGRES.database,)).fetchone()
+                if not known:
+                    conn.execute(sql.SQL("CREATE DATABASE {}").format(
+                        sql.Identifier(_POSTGRES.database)))
+        with postgres_connect(connect_timeout=2):
             return True
     except Exception:
         return False

@@ -10,8 +10,8 @@ import pytest
 from sqlalchemy import create_engine, inspect, text
 
 from conftest import needs
-from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, sphere_files,
-                             upload, wait_status)
+from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest,
+                             postgres_address, postgres_url, sphere_files, upload, wait_status)
 
 
 def _kill_mid_training(svc: Service) -> dict:
@@ -193,9 +193,9 @@ def test_database_outage_gives_503_then_recovers_and_the_job_finishes(tmp_path):
     from test_service import _reset_postgres, _reset_redis
     _reset_postgres()
     _reset_redis()
-    proxy = TcpProxy(("127.0.0.1", 5432))
+    proxy = TcpProxy(postgres_address())
     proxy.start()
-    url = f"postgresql+psycopg://postgres@127.0.0.1:{proxy.port}/test"
+    url = postgres_url(port=proxy.port)
     svc = Service(tmp_path, url, REDIS_URL)
     svc.start()
     manifest = draft_manifest(12)

@@ -14,7 +14,8 @@ import trimesh
 
 from conftest import needs
 from service_harness import (POSTGRES_URL, REDIS_URL, Service, draft_manifest, gltf_accessor, npy,
-                             sphere_files, unmatchable_clouds, upload, wait_status)
+                             postgres_connect, sphere_files, unmatchable_clouds, upload,
+                             wait_status)
 from webhook_receiver import Receiver
 from app.webhooks import signature
 
@@ -24,9 +25,7 @@ HOOKS = {"webhook_secret": "whsec_" + "c2VydmljZSB0ZXN0IHNlY3JldA==",
 
 
 def _reset_postgres() -> None:
-    import psycopg
-    with psycopg.connect("host=127.0.0.1 port=5432 user=postgres dbname=test",
-                         autocommit=True) as conn:
+    with postgres_connect(autocommit=True) as conn:
         conn.execute("DROP TABLE IF EXISTS webhook_deliveries, blobs, workers, sequences, "
                      "alembic_version CASCADE")
 
