@@ -166,6 +166,18 @@ def _exit_on_sigterm(signum: int, _frame: object) -> None:
     raise SystemExit(0)
 
 
+class _SigtermLater:
+    """Holds a SIGTERM that comes while the app is still being imported. Raised there, the
+    SystemExit crossed torch's C++ (its imports call back into Python) and aborted the process
+    (SIGABRT, seen under a loaded CI); noted here, it is acted on once the imports are done."""
+
+    def __init__(self) -> None:
+        self.received = False
+
+    def __call__(self, signum: int, _frame: object) -> None:
+        self.received = True
+
+
 def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdeform-data") -> int:
     import uvicorn
 
@@ -181,19 +193,23 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdefo
         # This thread only, before any other starts: uvicorn's and the pool's threads inherit.
         os.sched_setaffinity(0, cpus[0])
     migrate()
+    sigterm = _SigtermLater()
+    signal.signal(signal.SIGTERM, sigterm)
     supervisor = WorkerSupervisor(start=functools.partial(
         start_worker, cpus=None if cpus is None else cpus[1]))
     print(f"fourdeform: data in {data}; API on http://{host}:{port}/ (docs at /docs)"
           + ("" if cpus is None else f"; API on CPUs {sorted(cpus[0])}, worker on "
              f"{sorted(cpus[1])}"), flush=True)
-    # uvicorn shuts down gracefully on SIGTERM, then raises the signal again under the handler
-    # it found. The default one would end this process before the finally below stops the
-    # worker, which was left running on its own; this one unwinds through it.
-    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         from .main import create_app
         app = create_app()
         app.state.worker_supervisor = supervisor
+        # uvicorn shuts down gracefully on SIGTERM, then raises the signal again under the
+        # handler it found. The default one would end this process before the finally below
+        # stops the worker, which was left running on its own; this one unwinds through it.
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)
+        if sigterm.received:
+            return 0
         uvicorn.run(app, host=host, port=port, log_level="warning")
     finally:
         supervisor.stop()

@@ -320,6 +320,26 @@ def test_serve_puts_the_worker_on_its_cpus_and_the_api_on_the_others(tmp_path):
     assert f"worker on [{cpus[-1]}]" in (tmp_path / "serve.log").read_text()
 
 
+def test_a_serve_stopped_while_it_starts_exits_cleanly_and_stops_its_worker(tmp_path):
+    """A SIGTERM while the API is still being imported (a service manager giving up on a slow
+    start). Raised there as SystemExit, it once crossed torch's C++ (its imports call back
+    into Python) and the process aborted with SIGABRT (CI, two workers on two cores). That
+    needs the signal to land inside such a call, so the old handler passes this most times;
+    what it checks is that the signal, now held until the imports are done, is acted on: a
+    clean exit and no worker left."""
+    with _embedded_serve(tmp_path) as (serve, _port):
+        worker = _serve_worker(serve.pid)  # started before the API's imports
+        serve.send_signal(signal.SIGTERM)
+        code = serve.wait(timeout=60)
+        deadline = time.time() + 30
+        while alive(worker) and time.time() < deadline:
+            time.sleep(0.2)
+        log = (tmp_path / "serve.log").read_text()
+        assert not alive(worker), log
+    assert code == 0, log
+    assert "terminate called" not in log
+
+
 def _family(pid: int) -> set[int]:
     """A process and all its descendants."""
     found, todo = set(), [pid]
