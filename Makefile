@@ -25,12 +25,12 @@ demo: install
 	$(BIN)/python -m bench.demo --out demo-out
 
 # The default suite, then bounded runs of the slow chaos and fuzz tests (the README's
-# reliability figures come from their full runs: pytest -m slow). Two pytest-xdist workers:
-# a serial run left the two cores idle 41% of the time (services starting, waits on leases and
-# timeouts), which the other worker fills. The default suite
-# goes out a file at a time, so that a file's trained fixtures are made once; the slow tests
-# one at a time, since one file holds most of them. One thread per worker: two workers of two
-# threads each on two cores made the training tests 5-8x slower.
+# reliability figures come from their full runs: pytest -m slow). Two pytest-xdist workers: a
+# serial run left the two cores idle 41% of the time (services starting, waits on leases and
+# timeouts), which the other worker fills. The default suite goes out a file at a time, so
+# that a file's trained fixtures are made once; the slow tests one at a time, since one file
+# holds most of them. One thread per worker: two workers of two threads each on two cores made
+# the training tests 5-8x slower.
 PARALLEL := -n 2 --dist loadfile
 ONE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 test: install-dev
