@@ -31,15 +31,15 @@ demo: install
 # that a file's trained fixtures are made once; the slow tests one at a time, since one file
 # holds most of them. One thread per worker: two workers of two threads each on two cores made
 # the training tests 5-8x slower.
-PARALLEL := -n 2 --dist loadfile
+WORKERS := -n 2
 ONE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 test: install-dev
 	bash scripts/ensure-services.sh
 	bash scripts/ensure-debian.sh chromium chromium
 	bash scripts/ensure-debian.sh blender blender python3-numpy
-	$(ONE_THREAD) $(BIN)/python -m pytest $(PARALLEL)
+	$(ONE_THREAD) $(BIN)/python -m pytest $(WORKERS) --dist loadfile
 	$(ONE_THREAD) FOURDEFORM_CHAOS_KILLS=8 FOURDEFORM_FUZZ_EXAMPLES=25 \
-		$(BIN)/python -m pytest -n 2 --dist load -m slow tests/test_chaos.py tests/test_fuzz.py
+		$(BIN)/python -m pytest $(WORKERS) --dist load -m slow tests/test_chaos.py tests/test_fuzz.py
 
 bench: install-dev
 	$(BIN)/python -m bench.quality

@@ -13,6 +13,7 @@ import time
 from contextlib import closing
 from pathlib import Path
 from typing import TYPE_CHECKING
+from urllib.parse import urlsplit
 
 import httpx
 import numpy as np
@@ -33,9 +34,9 @@ _BASE_POSTGRES = make_url(os.environ.get("FOURDEFORM_TEST_POSTGRES",
 _POSTGRES = (_BASE_POSTGRES if not _WORKER
              else _BASE_POSTGRES.set(database=f"{_BASE_POSTGRES.database}_gw{_WORKER}"))
 POSTGRES_URL = _POSTGRES.render_as_string(hide_password=False)
-_BASE_REDIS = os.environ.get("FOURDEFORM_TEST_REDIS", "redis://127.0.0.1:6379/15")
-_REDIS_DB = (int(_BASE_REDIS.rsplit("/", 1)[1]) - _WORKER) % 16
-REDIS_URL = f"{_BASE_REDIS.rsplit('/', 1)[0]}/{_REDIS_DB}"
+_BASE_REDIS = urlsplit(os.environ.get("FOURDEFORM_TEST_REDIS") or "redis://127.0.0.1:6379/15")
+_REDIS_DB = (int(_BASE_REDIS.path.strip("/") or 0) - _WORKER) % 16  # no path: Redis's db 0
+REDIS_URL = _BASE_REDIS._replace(path=f"/{_REDIS_DB}").geturl()
 
 
 def postgres_url(port: int | None = None) -> str:
