@@ -148,7 +148,9 @@ class WorkerSupervisor:
         try:
             os.killpg(proc.pid, signal.SIGTERM)
             proc.wait(timeout=timeout_s)
-        except (ProcessLookupError, subprocess.TimeoutExpired):
+        except (ProcessLookupError, subprocess.TimeoutExpired, KeyboardInterrupt, SystemExit):
+            # A second Ctrl-C or SIGTERM while the worker winds down means "now": it is
+            # killed rather than left to finish on its own (its job is requeued either way).
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=5)
@@ -166,19 +168,38 @@ def _exit_on_sigterm(signum: int, _frame: object) -> None:
     raise SystemExit(0)
 
 
-class _SigtermLater:
-    """Holds a SIGTERM that comes while the app is still being imported. Raised there, the
-    SystemExit crossed torch's C++ (its imports call back into Python) and aborted the process
-    (SIGABRT, seen under a loaded CI); noted here, it is acted on once the imports are done."""
+class _StopsHeld:
+    """Holds a SIGTERM or a Ctrl-C (SIGINT) that comes while the service is still starting.
+    Raised there, as SystemExit or KeyboardInterrupt, a SIGTERM once crossed torch's C++ (its
+    imports call back into Python) and aborted the process (SIGABRT, seen under a loaded CI),
+    and a Ctrl-C printed a traceback from inside the imports; noted here, either is acted on
+    once the imports are done: a clean exit, the worker stopped."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
     def __init__(self) -> None:
         self.received = False
+        # A signal its parent told it to ignore (SIGINT, for a job a shell put in the
+        # background) stays ignored.
+        self._before = {signum: signal.getsignal(signum) for signum in self.SIGNALS}
+        for signum, before in self._before.items():
+            if before is not signal.SIG_IGN:
+                signal.signal(signum, self)
 
     def __call__(self, signum: int, _frame: object) -> None:
         self.received = True
 
+    def release(self) -> None:
+        """Signals act at once from here on."""
+        # uvicorn shuts down gracefully on SIGTERM, then raises the signal again under the
+        # handler it found. The default one would end this process before serve's finally
+        # stops the worker, which was left running on its own; this one unwinds through it.
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)
+        signal.signal(signal.SIGINT, self._before[signal.SIGINT])
+
 
 def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdeform-data") -> int:
+    stops = _StopsHeld()
     import uvicorn
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(message)s")
@@ -193,8 +214,8 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdefo
         # This thread only, before any other starts: uvicorn's and the pool's threads inherit.
         os.sched_setaffinity(0, cpus[0])
     migrate()
-    sigterm = _SigtermLater()
-    signal.signal(signal.SIGTERM, sigterm)
+    if stops.received:
+        return 0
     supervisor = WorkerSupervisor(start=functools.partial(
         start_worker, cpus=None if cpus is None else cpus[1]))
     print(f"fourdeform: data in {data}; API on http://{host}:{port}/ (docs at /docs)"
@@ -204,11 +225,8 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str = "./fourdefo
         from .main import create_app
         app = create_app()
         app.state.worker_supervisor = supervisor
-        # uvicorn shuts down gracefully on SIGTERM, then raises the signal again under the
-        # handler it found. The default one would end this process before the finally below
-        # stops the worker, which was left running on its own; this one unwinds through it.
-        signal.signal(signal.SIGTERM, _exit_on_sigterm)
-        if sigterm.received:
+        stops.release()
+        if stops.received:
             return 0
         uvicorn.run(app, host=host, port=port, log_level="warning")
     finally:

@@ -8,12 +8,14 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import httpx
 import pytest
 
+from app.embedded import WorkerSupervisor
 from worker.reaper import children
 
 from conftest import needs
@@ -320,16 +322,18 @@ def test_serve_puts_the_worker_on_its_cpus_and_the_api_on_the_others(tmp_path):
     assert f"worker on [{cpus[-1]}]" in (tmp_path / "serve.log").read_text()
 
 
-def test_a_serve_stopped_while_it_starts_exits_cleanly_and_stops_its_worker(tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_serve_stopped_while_it_starts_exits_cleanly_and_stops_its_worker(tmp_path, stop):
     """A SIGTERM while the API is still being imported (a service manager giving up on a slow
-    start). Raised there as SystemExit, it once crossed torch's C++ (its imports call back
-    into Python) and the process aborted with SIGABRT (CI, two workers on two cores). That
-    needs the signal to land inside such a call, so the old handler passes this most times;
-    what it checks is that the signal, now held until the imports are done, is acted on: a
-    clean exit and no worker left."""
+    start), or a Ctrl-C. Raised there as SystemExit, a SIGTERM once crossed torch's C++ (its
+    imports call back into Python) and the process aborted with SIGABRT (CI, two workers on
+    two cores). That needs the signal to land inside such a call, so the old handler passes
+    this most times; what it checks is that the signal, now held until the imports are done,
+    is acted on: a clean exit and no worker left. A Ctrl-C there used to end the process with
+    a KeyboardInterrupt traceback from inside torch's imports and exit code -2."""
     with _embedded_serve(tmp_path) as (serve, _port):
         worker = _serve_worker(serve.pid)  # started before the API's imports
-        serve.send_signal(signal.SIGTERM)
+        serve.send_signal(stop)
         code = serve.wait(timeout=60)
         deadline = time.time() + 30
         while alive(worker) and time.time() < deadline:
@@ -338,6 +342,36 @@ def test_a_serve_stopped_while_it_starts_exits_cleanly_and_stops_its_worker(tmp_
         assert not alive(worker), log
     assert code == 0, log
     assert "terminate called" not in log
+    assert "Traceback" not in log
+
+
+def test_a_second_stop_while_the_worker_winds_down_kills_it_at_once():
+    """A second Ctrl-C (or SIGTERM) while ``serve`` waits for its worker's warm shutdown
+    means "now". It used to interrupt that wait and leave the worker to finish on its own."""
+    def start() -> subprocess.Popen:
+        return subprocess.Popen(
+            [sys.executable, "-c", "import signal, time; signal.signal(signal.SIGTERM, "
+             "signal.SIG_IGN); print('ready', flush=True); time.sleep(120)"],
+            start_new_session=True, stdout=subprocess.PIPE)
+
+    supervisor = WorkerSupervisor(start=start, poll_s=0.05)
+    worker = supervisor.process
+    assert worker.stdout.readline() == b"ready\n"  # it ignores SIGTERM from here on
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    second = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    try:
+        second.start()
+        began = time.monotonic()
+        supervisor.stop(timeout_s=60)
+        took = time.monotonic() - began
+    finally:
+        second.cancel()
+        signal.signal(signal.SIGINT, previous)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(worker.pid, signal.SIGKILL)
+        worker.stdout.close()
+    assert worker.returncode == -signal.SIGKILL
+    assert took < 10, took
 
 
 def _family(pid: int) -> set[int]:
