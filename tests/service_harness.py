@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import os
 import signal
@@ -58,10 +59,27 @@ def postgres_connect(base: bool = False, **kw) -> psycopg.Connection:
                            user=url.username, password=url.password, dbname=url.database, **kw)
 
 
+# Ports for the servers the tests start come from a block of this worker's own, below Linux's
+# ephemeral range (32768–60999, where port 0 is drawn from and outgoing connections take
+# theirs): two xdist workers drawing port 0 could get the same port, one of them between
+# choosing it and the server binding it.
+_PORT_BLOCK = 1000
+_PORTS = itertools.cycle(range(20_000 + _WORKER % 12 * _PORT_BLOCK,
+                               20_000 + (_WORKER % 12 + 1) * _PORT_BLOCK))
+
+
 def free_port() -> int:
-    with closing(socket.socket()) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A loopback port nothing is bound to, from this worker's block, not given out since
+    the block last came round."""
+    for _ in range(_PORT_BLOCK):
+        port = next(_PORTS)
+        with closing(socket.socket()) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError(f"no free port in this test worker's block of {_PORT_BLOCK}")
 
 
 def postgres_available() -> bool:
