@@ -134,7 +134,9 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
 
     A pair with a cloud is then matched again, every candidate with normals beside the
     spectral rows of its final ZoomOut (``SpectralOptions.normal_weight``), and that map is
-    the one returned.
+    the one returned; the first mapping, which only gives the turn of those normals, is made
+    at the smallest working size alone (0.56–0.88× the time, the kept matches as precise
+    within a reseed's spread: docs/benchmarks.md).
     """
     n = max(len(source.vertices), len(target.vertices))
     sizes = list(dict.fromkeys(min(size, n) for size in options.sizes))
@@ -161,7 +163,7 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
     # the normals the second mapping adds, so both mappings share it.
     starts: dict[tuple[int, int], _Start] = {}
 
-    def best_map(turn: np.ndarray | None) -> SpectralMatch:
+    def best_map(turn: np.ndarray | None, sizes: list[int]) -> SpectralMatch:
         chosen = []
         for frame, embedded in enumerate(embeddings):
             best, distortion = None, []
@@ -179,9 +181,11 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
             chosen.append((float(np.mean(distortion)), best[0]))
         return min(chosen, key=lambda c: c[0])[1]
 
-    first = best_map(None)
-    if embeddings[0] is None or options.normal_weight <= 0 or len(first.correspondence) < 4:
-        return first
+    if embeddings[0] is None or options.normal_weight <= 0:
+        return best_map(None, sizes)
+    first = best_map(None, [min(sizes)])
+    if len(first.correspondence) < 4:
+        return best_map(None, sizes)
     # A limb is nearly a cylinder: a map may turn it about its axis, its front onto the
     # other's back, and every local test still passes (the legs of the 13k clouds of a 0→1:
     # 97% of their wrong points on the right leg, 12 cm off, sideways). Normals tell front
@@ -190,7 +194,7 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
     # sent its map wrong with the gate trusting it: docs/method.md).
     c = first.correspondence
     turn, _ = kabsch(src_pts[c.source], tgt_pts[c.target])
-    return best_map(turn)
+    return best_map(turn, sizes)
 
 
 def _mixed(source: Keyframe, target: Keyframe, seed: int,
