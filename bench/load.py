@@ -122,6 +122,8 @@ def main(argv: list[str] | None = None) -> None:
                     c.get(paths[0]).raise_for_status()
             results[name] = _burst(url, paths, args.concurrency, args.max_s)
         load_s = time.perf_counter() - t_before
+        with httpx.Client(base_url=url, timeout=60) as c:
+            status_then = c.get(f"/sequences/{busy}").json()["status"]
         time.sleep(6)  # progress is written every heartbeat (5 s by default)
         with httpx.Client(base_url=url, timeout=60) as c:
             after = c.get(f"/sequences/{busy}").json()
@@ -131,7 +133,8 @@ def main(argv: list[str] | None = None) -> None:
           f"{args.concurrency} concurrent clients, "
           f"{'worker on core 1 and API on the others, ' if args.pin_cores else ''}"
           f"training at niceness {env.get('FOURDEFORM_WORKER_NICE', 'of the setting')}, "
-          f"while sequence {busy[:8]} trained (status {after['status']}, "
+          f"while sequence {busy[:8]} trained (status {status_then} as the load ended, "
+          f"{after['status']} 6 s later, "
           f"steps {step_before} → {after['progress'].get('step')} from before the "
           f"{load_s:.0f} s of load to 6 s after it)\n")
     print("| requests | done | failed | req/s | p50 (ms) | p99 (ms) | p50 × healthz p50 |")

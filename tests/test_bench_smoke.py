@@ -35,14 +35,16 @@ def test_speed_benchmark_draws_its_training_curve(shared_data, capsys):
 
 
 def test_load_benchmark_serves_every_frame_while_a_job_trains(capsys):
-    load.main(["--requests", "20", "--concurrency", "2", "--train-s", "30", "--max-s", "60"])
+    # A budget with room to spare: with the other test worker training beside it (make test),
+    # a 30-s job was once no longer training when the load ended.
+    load.main(["--requests", "20", "--concurrency", "2", "--train-s", "60", "--max-s", "60"])
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| ") and "failed" not in line]
-    assert len(rows) == 6
+    assert len(rows) == 6, out
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert int(cells[1]) > 0 and int(cells[2]) == 0, row  # done > 0, failed == 0
-    assert re.search(r"status training", out)
+    assert re.search(r"status training as the load ended", out), out
 
 
 def test_turnaround_benchmark_times_each_batch_of_jobs(capsys):
