@@ -36,7 +36,7 @@ def test_speed_benchmark_draws_its_training_curve(shared_data, capsys):
 
 def test_load_benchmark_serves_every_frame_while_a_job_trains(capsys):
     # A budget with room to spare: with the other test worker training beside it (make test),
-    # a 30-s job was once no longer training when the load ended.
+    # a 30-s job was once no longer training 6 s after the load (its status was not shown).
     load.main(["--requests", "20", "--concurrency", "2", "--train-s", "60", "--max-s", "60"])
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| ") and "failed" not in line]
