@@ -348,27 +348,34 @@ def test_a_serve_stopped_while_it_starts_exits_cleanly_and_stops_its_worker(tmp_
 def test_a_second_stop_while_the_worker_winds_down_kills_it_at_once():
     """A second Ctrl-C (or SIGTERM) while ``serve`` waits for its worker's warm shutdown
     means "now". It used to interrupt that wait and leave the worker to finish on its own."""
-    def start() -> subprocess.Popen:
+    def start() -> subprocess.Popen:  # a worker that notes the stop and goes on running
         return subprocess.Popen(
             [sys.executable, "-c", "import signal, time; signal.signal(signal.SIGTERM, "
-             "signal.SIG_IGN); print('ready', flush=True); time.sleep(120)"],
-            start_new_session=True, stdout=subprocess.PIPE)
+             "lambda *_: print('stopping', flush=True)); print('ready', flush=True); "
+             "time.sleep(120)"], start_new_session=True, stdout=subprocess.PIPE)
+
+    def second_stop() -> None:  # once the worker has its SIGTERM, this process gets a Ctrl-C
+        if worker.stdout.readline() == b"stopping\n":
+            os.kill(os.getpid(), signal.SIGINT)
 
     supervisor = WorkerSupervisor(start=start, poll_s=0.05)
     worker = supervisor.process
-    assert worker.stdout.readline() == b"ready\n"  # it ignores SIGTERM from here on
+    assert worker.stdout.readline() == b"ready\n"
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    second = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    second = threading.Thread(target=second_stop, daemon=True)
     try:
         second.start()
         began = time.monotonic()
-        supervisor.stop(timeout_s=60)
+        try:
+            supervisor.stop(timeout_s=60)
+        except KeyboardInterrupt:
+            pytest.fail("the second stop interrupted stop() and left the worker running")
         took = time.monotonic() - began
     finally:
-        second.cancel()
         signal.signal(signal.SIGINT, previous)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(worker.pid, signal.SIGKILL)
+        second.join(timeout=5)
         worker.stdout.close()
     assert worker.returncode == -signal.SIGKILL
     assert took < 10, took
