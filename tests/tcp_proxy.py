@@ -5,6 +5,8 @@ from __future__ import annotations
 import socket
 import threading
 
+from service_harness import free_port
+
 
 class TcpProxy:
     """Listens on 127.0.0.1:<port> and forwards every connection to ``upstream``."""
@@ -14,10 +16,7 @@ class TcpProxy:
         self._listener: socket.socket | None = None
         self._conns: list[socket.socket] = []
         self._lock = threading.Lock()
-        probe = socket.socket()
-        probe.bind(("127.0.0.1", 0))
-        self.port = probe.getsockname()[1]
-        probe.close()
+        self.port = free_port()
 
     def start(self) -> None:
         ls = socket.socket()
