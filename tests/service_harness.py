@@ -19,7 +19,7 @@ from urllib.parse import urlsplit
 import httpx
 import numpy as np
 import trimesh
-from sqlalchemy.engine import make_url
+from sqlalchemy.engine import URL, make_url
 
 if TYPE_CHECKING:
     import psycopg
@@ -48,15 +48,20 @@ def postgres_url(port: int | None = None) -> str:
 
 def postgres_address() -> tuple[str, int]:
     """Where this worker's PostgreSQL listens."""
-    return _POSTGRES.host or "127.0.0.1", _POSTGRES.port or 5432
+    return _address(_POSTGRES)
+
+
+def _address(url: URL) -> tuple[str, int]:
+    return url.host or "127.0.0.1", url.port or 5432
 
 
 def postgres_connect(base: bool = False, **kw) -> psycopg.Connection:
     """A psycopg connection to this worker's database (or to the one it was made from)."""
     import psycopg
     url = _BASE_POSTGRES if base else _POSTGRES
-    return psycopg.connect(host=url.host or "127.0.0.1", port=url.port or 5432,
-                           user=url.username, password=url.password, dbname=url.database, **kw)
+    host, port = _address(url)
+    return psycopg.connect(host=host, port=port, user=url.username, password=url.password,
+                           dbname=url.database, **kw)
 
 
 # Ports for the servers the tests start come from a block of this worker's own, below Linux's
