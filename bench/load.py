@@ -124,8 +124,7 @@ def main(argv: list[str] | None = None) -> None:
         load_s = time.perf_counter() - t_before
         with httpx.Client(base_url=url, timeout=60) as c:
             status_then = c.get(f"/sequences/{busy}").json()["status"]
-        time.sleep(6)  # progress is written every heartbeat (5 s by default)
-        with httpx.Client(base_url=url, timeout=60) as c:
+            time.sleep(6)  # progress is written every heartbeat (5 s by default)
             after = c.get(f"/sequences/{busy}").json()
 
     base = results["GET /healthz (baseline)"]["p50"]
