@@ -203,6 +203,19 @@ def test_an_orthogonalised_functional_map_of_the_truth_is_the_identity_on_a_copy
     assert abs(surf.evals[0]) < 1e-6 and np.all(np.diff(surf.evals) >= -1e-9)
 
 
+def test_a_functional_map_fitted_on_some_rows_is_the_least_squares_fit():
+    m = _creature()
+    surf = build_surface(Keyframe(m.vertices, m.faces), 30, "shape")
+    rng = np.random.default_rng(4)
+    p = rng.permutation(len(m.vertices))
+    for n_rows in (60, 800):  # below 4k rows by lstsq, above it by the normal equations
+        rows = np.sort(rng.choice(len(m.vertices), n_rows, replace=False))
+        w = np.sqrt(surf.mass[rows])[:, None]
+        truth = np.linalg.lstsq(w * surf.evecs[rows], w * surf.evecs[p[rows]], rcond=None)[0]
+        np.testing.assert_allclose(map_to_functional(surf, surf, p[rows], 30, rows), truth,
+                                   atol=1e-9)
+
+
 def test_area_distortion_is_zero_for_the_identity_and_large_for_a_scrambled_map():
     m = _creature()
     surf = build_surface(Keyframe(m.vertices, m.faces), 30, "shape")
