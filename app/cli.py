@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import sys
 
-from core import cli as core_cli
-
 
 def _serve(args) -> int:
     from .embedded import serve
@@ -15,8 +13,14 @@ def _serve(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from . import remote
+    # Imported here, not above, so that a Ctrl-C while they load is caught like one later.
+    try:
+        from core import cli as core_cli
 
+        from . import remote
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
     parser = core_cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     # train, frame and animate also run against a service (MODEL is then a sequence id).

@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 
 from client import Client, ProblemError
-from core.cli import parse_weights, read_correspondence_files
+from core.cli import parse_weights, read_correspondence_files, write_output
 from core.io import read_keyframe_file, write_frame
 
 
@@ -62,13 +62,19 @@ def train(api: Client, args: argparse.Namespace) -> int:
     if weights:
         options["weights"] = weights
     seq = api.upload(args.keyframes, args.times, corr, args.corr_fraction, options)
-    print(f"sequence {seq['id']} queued on {args.server}", file=sys.stderr)
-    body = api.wait(seq["id"])
+    try:  # the line inside: a Ctrl-C just after it is still one while the job waits
+        print(f"sequence {seq['id']} queued on {args.server}", file=sys.stderr)
+        body = api.wait(seq["id"])
+    except KeyboardInterrupt:
+        print(f"interrupted: nothing was written; sequence {seq['id']} goes on training on "
+              f"{args.server} (its frames: fourdeform frame {seq['id']} --server "
+              f"{args.server} ...)", file=sys.stderr)
+        return 130
     for m in body["matches"] or []:
         why = "" if m["reason"] is None else f" ({m['reason']})"
         print(f"  pair {m['pair']}→{m['pair'] + 1}: {m['count']} {m['origin']} matches{why}",
               file=sys.stderr)
-    Path(args.output).write_bytes(api.model(seq["id"]))
+    write_output(Path(args.output), api.model(seq["id"]))
     print(f"trained in {body['train_seconds']:.1f}s -> {args.output}", file=sys.stderr)
     print(seq["id"])
     return 0
@@ -79,16 +85,16 @@ def frame(api: Client, args: argparse.Namespace) -> int:
     if args.points:
         mine = read_keyframe_file(args.points)
         moved = api.deform(args.model, mine.vertices, args.t, keyframe=args.keyframe)
-        Path(args.output).write_bytes(write_frame(moved, mine.faces, fmt))
+        write_output(Path(args.output), write_frame(moved, mine.faces, fmt))
         return 0
     data = api.frame_bytes(args.model, args.t, fmt, kind=args.kind, resolution=args.resolution,
                            largest_only=args.largest_only or None)
-    Path(args.output).write_bytes(data)
+    write_output(Path(args.output), data)
     return 0
 
 
 def animate(api: Client, args: argparse.Namespace) -> int:
     data = api.animation(args.model, args.t0, args.t1, args.fps, args.kind)
-    Path(args.output).write_bytes(data)
+    write_output(Path(args.output), data)
     print(f"animation -> {args.output}", file=sys.stderr)
     return 0

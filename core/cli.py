@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -58,6 +59,17 @@ def parse_weights(items: list[str] | None) -> dict[str, float]:
     return weights
 
 
+def write_output(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` whole or not at all: a Ctrl-C or a full disk mid-write
+    leaves the file that was there (or none), never a truncated model or mesh."""
+    partial = path.with_name(f".{path.name}.partial")
+    try:
+        partial.write_bytes(data)
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
 def _progress_printer(every_s: float = 5.0):
     last = [0.0]
 
@@ -100,7 +112,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     seq = Sequence(keyframes, None if args.times is None else np.asarray(args.times), corr)
     t0 = time.perf_counter()
     result = train(seq, cfg, on_progress=_progress_printer())
-    Path(args.output).write_bytes(artifact.dumps(result.model))
+    write_output(Path(args.output), artifact.dumps(result.model))
     for m in result.matches:
         conf = "" if m.mean_confidence is None else f", mean confidence {m.mean_confidence:.2f}"
         why = "" if m.reason is None else f" ({m.reason})"
@@ -133,7 +145,7 @@ def cmd_frame(args: argparse.Namespace) -> int:
             print(f"note: t={args.t} lies outside the keyframes "
                   f"[{model.timeline.start}, {model.timeline.end}] (extrapolated)",
                   file=sys.stderr)
-    Path(args.output).write_bytes(write_frame(verts, faces, fmt))
+    write_output(Path(args.output), write_frame(verts, faces, fmt))
     return 0
 
 
@@ -208,7 +220,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     t1 = model.timeline.end if args.t1 is None else args.t1
     times = frame_times(t0, t1, args.fps, args.max_frames)
     anim = animate(model, times, args.kind, args.source_keyframe, args.resolution)
-    Path(args.output).write_bytes(anim.glb)
+    write_output(Path(args.output), anim.glb)
     print(f"{len(times)} frames ({anim.kind}) from t={t0:g} to t={t1:g} -> {args.output}",
           file=sys.stderr)
     return 0
@@ -222,6 +234,14 @@ def main(argv: list[str] | None = None,
     except (InvalidInput, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return interrupted()
+
+
+def interrupted() -> int:
+    """A Ctrl-C: a line instead of a traceback, and the shell's code for it (128 + SIGINT)."""
+    print("interrupted: nothing was written", file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

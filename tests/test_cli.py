@@ -1,13 +1,16 @@
 """The offline command line, as a user runs it: real files in, real files out."""
 
+import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import trimesh
 
 from core import artifact
+from core.cli import write_output
 from core.config import LossWeights
 from core.io import read_keyframe_file
 from service_harness import unmatchable_clouds
@@ -77,6 +80,45 @@ def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path):
     proc = _run("frame", str(tmp_path / "ok.xyz"), "--t", "0", "-o", str(tmp_path / "o.ply"),
                 check=False)
     assert proc.returncode == 2 and "not a fourdeform model" in proc.stderr
+
+
+def test_a_ctrl_c_while_training_ends_cleanly_and_writes_no_model(tmp_path):
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    m.export(tmp_path / "k0.ply")
+    trimesh.Trimesh(m.vertices + [0.3, 0, 0], m.faces).export(tmp_path / "k1.ply")
+    model = tmp_path / "model.fdm"
+    train = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "train", str(tmp_path / "k0.ply"),
+         str(tmp_path / "k1.ply"), "-o", str(model), "--same-order", "--budget-s", "120"],
+        stderr=subprocess.PIPE, text=True)
+    try:
+        seen = []
+        for line in train.stderr:  # the first progress line: training is under way
+            seen.append(line)
+            if " step " in line:
+                break
+        train.send_signal(signal.SIGINT)
+        _, rest = train.communicate(timeout=60)
+    finally:
+        train.kill()
+    err = "".join(seen) + rest
+    assert train.returncode == 130, err
+    assert "interrupted: nothing was written" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["k0.ply", "k1.ply"]  # no model
+
+
+def test_an_output_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    path = tmp_path / "model.fdm"
+    write_output(path, b"the earlier model")
+
+    def fail(*_):  # the new bytes are written aside, then this step fails (a Ctrl-C, say)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("core.cli.os.replace", fail)
+    with pytest.raises(KeyboardInterrupt):
+        write_output(path, b"a model that never lands")
+    assert path.read_bytes() == b"the earlier model"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.fdm"]
 
 
 def _unmatchable_clouds(tmp_path) -> list[str]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 
@@ -112,3 +113,27 @@ def test_the_command_line_trains_and_queries_through_the_service(service, sphere
     missing = _cli("frame", "no-such-sequence", "--t", "0.5", "-o", str(tmp_path / "x.ply"),
                    *server)
     assert missing.returncode == 2 and "error: no sequence no-such-sequence (404" in missing.stderr
+
+
+def test_a_ctrl_c_while_the_command_line_waits_leaves_the_job_training(service, sphere,
+                                                                       tmp_path):
+    sphere.export(tmp_path / "k0.ply")
+    trimesh.Trimesh(sphere.vertices + [0.3, 0, 0], sphere.faces).export(tmp_path / "k1.ply")
+    train = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "train", str(tmp_path / "k0.ply"),
+         str(tmp_path / "k1.ply"), "--same-order", "--budget-s", "600", "-o",
+         str(tmp_path / "m.fdm"), "--server", service.url, "--api-key", "s3cret"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        queued = train.stderr.readline()  # "sequence <id> queued on <url>": now it waits
+        train.send_signal(signal.SIGINT)
+        _, rest = train.communicate(timeout=60)
+    finally:
+        train.kill()
+    assert train.returncode == 130, queued + rest
+    sid = queued.split()[1]
+    assert f"sequence {sid} goes on training on {service.url}" in rest
+    assert "Traceback" not in rest and not (tmp_path / "m.fdm").exists()
+    with Client(service.url, api_key="s3cret") as api:
+        assert api.get(sid)["status"] in ("queued", "training")
+        api.cancel(sid)
