@@ -61,7 +61,11 @@ def parse_weights(items: list[str] | None) -> dict[str, float]:
 
 def write_output(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` whole or not at all: a Ctrl-C or a full disk mid-write
-    leaves the file that was there (or none), never a truncated model or mesh."""
+    leaves the file that was there (or none), never a truncated model or mesh. A path that
+    is there but not a regular file (``/dev/stdout``, a named pipe) is written to as it is."""
+    if path.exists() and not path.is_file():
+        path.write_bytes(data)
+        return
     partial = path.with_name(f".{path.name}.partial")
     try:
         partial.write_bytes(data)
@@ -235,13 +239,9 @@ def main(argv: list[str] | None = None,
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        return interrupted()
-
-
-def interrupted() -> int:
-    """A Ctrl-C: a line instead of a traceback, and the shell's code for it (128 + SIGINT)."""
-    print("interrupted: nothing was written", file=sys.stderr)
-    return 130
+        # A line instead of a traceback, and the shell's code for a Ctrl-C (128 + SIGINT).
+        print("interrupted: nothing was written", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

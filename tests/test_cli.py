@@ -1,8 +1,11 @@
 """The offline command line, as a user runs it: real files in, real files out."""
 
+import os
 import signal
+import stat
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +122,18 @@ def test_an_output_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
         write_output(path, b"a model that never lands")
     assert path.read_bytes() == b"the earlier model"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.fdm"]
+
+
+def test_an_output_that_is_a_pipe_is_written_to_not_replaced(tmp_path):
+    pipe = tmp_path / "frames"
+    os.mkfifo(pipe)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(pipe.read_bytes()))
+    reader.start()
+    write_output(pipe, b"a frame")
+    reader.join(timeout=10)
+    assert got == [b"a frame"] and stat.S_ISFIFO(pipe.stat().st_mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]
 
 
 def _unmatchable_clouds(tmp_path) -> list[str]:
