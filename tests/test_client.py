@@ -79,18 +79,23 @@ def test_problems_raise_with_the_service_s_detail_and_cancel_works(service, sphe
     assert denied.value.status == 401
 
 
+def _keyframe_files(sphere: trimesh.Trimesh, tmp_path) -> tuple[str, str]:
+    """Two keyframe files in one vertex order: the sphere, and the sphere moved 0.3 in x."""
+    sphere.export(tmp_path / "k0.ply")
+    trimesh.Trimesh(sphere.vertices + [0.3, 0, 0], sphere.faces).export(tmp_path / "k1.ply")
+    return str(tmp_path / "k0.ply"), str(tmp_path / "k1.ply")
+
+
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True,
                           text=True, timeout=300)
 
 
 def test_the_command_line_trains_and_queries_through_the_service(service, sphere, tmp_path):
-    sphere.export(tmp_path / "k0.ply")
-    trimesh.Trimesh(sphere.vertices + [0.3, 0, 0], sphere.faces).export(tmp_path / "k1.ply")
+    k0, k1 = _keyframe_files(sphere, tmp_path)
     server = ["--server", service.url, "--api-key", "s3cret"]
-    trained = _cli("train", str(tmp_path / "k0.ply"), str(tmp_path / "k1.ply"), "--same-order",
-                   "--preset", "draft", "--budget-s", "4", "-o", str(tmp_path / "m.fdm"),
-                   "--weight", "volume=0.375", *server)
+    trained = _cli("train", k0, k1, "--same-order", "--preset", "draft", "--budget-s", "4",
+                   "-o", str(tmp_path / "m.fdm"), "--weight", "volume=0.375", *server)
     assert trained.returncode == 0, trained.stderr
     sid = trained.stdout.strip()
     assert "pair 0→1: 162 given matches" in trained.stderr
@@ -117,12 +122,10 @@ def test_the_command_line_trains_and_queries_through_the_service(service, sphere
 
 def test_a_ctrl_c_while_the_command_line_waits_leaves_the_job_training(service, sphere,
                                                                        tmp_path):
-    sphere.export(tmp_path / "k0.ply")
-    trimesh.Trimesh(sphere.vertices + [0.3, 0, 0], sphere.faces).export(tmp_path / "k1.ply")
+    k0, k1 = _keyframe_files(sphere, tmp_path)
     train = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "train", str(tmp_path / "k0.ply"),
-         str(tmp_path / "k1.ply"), "--same-order", "--budget-s", "600", "-o",
-         str(tmp_path / "m.fdm"), "--server", service.url, "--api-key", "s3cret"],
+        [sys.executable, "-m", "app.cli", "train", k0, k1, "--same-order", "--budget-s", "600",
+         "-o", str(tmp_path / "m.fdm"), "--server", service.url, "--api-key", "s3cret"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         queued = train.stderr.readline()  # "sequence <id> queued on <url>": now it waits

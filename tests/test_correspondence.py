@@ -208,7 +208,7 @@ def test_a_functional_map_fitted_on_some_rows_is_the_least_squares_fit():
     surf = build_surface(Keyframe(m.vertices, m.faces), 30, "shape")
     rng = np.random.default_rng(4)
     p = rng.permutation(len(m.vertices))
-    for n_rows in (60, 800):  # below 4k rows by lstsq, above it by the normal equations
+    for n_rows in (60, 800):  # below 4 × k rows by lstsq, above by the normal equations
         rows = np.sort(rng.choice(len(m.vertices), n_rows, replace=False))
         w = np.sqrt(surf.mass[rows])[:, None]
         truth = np.linalg.lstsq(w * surf.evecs[rows], w * surf.evecs[p[rows]], rcond=None)[0]
