@@ -13,7 +13,8 @@ from core.correspondence import (UnreliableMatches, estimate_correspondence, est
                                  spectral_match)
 from core.correspondence import figures, spectral
 from core.correspondence.functional_map import (area_distortion, map_to_functional,
-                                                 nearest_orthogonal, nearest_rows, point_map)
+                                                 nearest_orthogonal, nearest_rows, point_map,
+                                                 zoomout)
 from core.correspondence.mixed import as_cloud, on_vertices
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.spectral import SpectralOptions, reliable
@@ -214,6 +215,40 @@ def test_a_functional_map_fitted_on_some_rows_is_the_least_squares_fit():
         truth = np.linalg.lstsq(w * surf.evecs[rows], w * surf.evecs[p[rows]], rcond=None)[0]
         np.testing.assert_allclose(map_to_functional(surf, surf, p[rows], 30, rows), truth,
                                    atol=1e-9)
+
+
+def test_zoomout_takes_a_blurred_small_map_of_a_copy_to_the_identity_the_surer_in_small_steps():
+    m = _creature()
+    surf = build_surface(Keyframe(m.vertices, m.faces), 40, "shape")
+    identity = np.arange(len(m.vertices))
+    diameter = float(np.linalg.norm(m.extents))
+    blur = 0.1 * np.random.default_rng(5).standard_normal((12, 12))
+    exact = []
+    for step in (1, 5, 10):
+        c, p = zoomout(surf, surf, np.eye(12) + blur, 40, step)
+        assert c.shape == (40, 40)
+        near = np.linalg.norm(m.vertices[p] - m.vertices, axis=1) < 0.02 * diameter
+        assert np.mean(near) > 0.95
+        exact.append(np.mean(p == identity))
+    # The trade-off behind SpectralOptions.zoomout_step: fewer, larger steps land less exactly.
+    assert exact[0] > 0.99 and exact[0] >= exact[1] >= exact[2]
+
+
+def test_the_matcher_adds_the_asked_number_of_eigenfunctions_per_zoomout_step(monkeypatch):
+    m = _creature()
+    src = Keyframe(m.vertices, m.faces)
+    tgt = Keyframe(_bend(m.vertices, 20), m.faces)
+    steps, real = [], spectral.zoomout
+
+    def recording(s, t, c, k, step=5, src_rows=None, extra=None):
+        steps.append(step)
+        return real(s, t, c, k, step, src_rows, extra)
+
+    monkeypatch.setattr(spectral, "zoomout", recording)
+    match = spectral_match(src, tgt, options=SpectralOptions(zoomout_step=10))
+    # Every screened candidate and both final maps (forward and the cycle test's reverse).
+    assert len(steps) > 2 and set(steps) == {10}
+    assert reliable(match)
 
 
 def test_area_distortion_is_zero_for_the_identity_and_large_for_a_scrambled_map():

@@ -51,6 +51,10 @@ class SpectralOptions:
     n_eigen: int = 100              # basis size for descriptors and the final ZoomOut
     k_starts: tuple[int, ...] = (16, 24)  # sizes of the starting functional maps
     k_screen: int = 40              # ZoomOut size while candidates are compared
+    # Eigenfunctions added per ZoomOut step. 10 kept more right matches on the body's meshes
+    # (c at 13k no longer refused) but not on procedural meshes, whose gate it let a 6%-right
+    # map through (docs/benchmarks.md, 2026-12-22), so it is a setting.
+    zoomout_step: int = 5
     screen_points: int = 1500       # source points used while candidates are compared
     extrinsic_weight: float = 0.1   # weight of aligned positions beside the descriptors
     sizes: tuple[int, ...] = (6000, 4000)  # working sizes: inputs decimated / subsampled
@@ -356,7 +360,8 @@ def _start(prep: _Prepared, options: SpectralOptions,
         c0 = nearest_orthogonal(map_to_functional(src, tgt, p0, k))
         if flipped:
             c0 = flip[:k, None] * c0
-        _, p_screen = zoomout(src, tgt, c0, options.k_screen, src_rows=screen)
+        _, p_screen = zoomout(src, tgt, c0, options.k_screen, options.zoomout_step,
+                               src_rows=screen)
         score = coarse_orientation(src, tgt, p_screen, screen)
         if best is None or score > best[0]:
             best = (score, c0)
@@ -372,12 +377,13 @@ def _finish(prep: _Prepared, options: SpectralOptions, start: _Start,
     handedness, c0 = start.handedness, start.c0
     w = options.normal_weight
     normals = None if turn is None else (w * src.normals @ turn.T, w * tgt.normals)
-    c, p = zoomout(src, tgt, c0, options.n_eigen, extra=normals)
+    c, p = zoomout(src, tgt, c0, options.n_eigen, options.zoomout_step, extra=normals)
     # The reverse map, for the cycle test, starts from the transpose (C is near-orthogonal).
     # It compares the same normals in the source's frame, or the points the normals mended
     # would fail it.
     back = None if turn is None else (w * tgt.normals @ turn, w * src.normals)
-    _, q = zoomout(tgt, src, c[:24, :24].T.copy(), options.n_eigen, extra=back)
+    _, q = zoomout(tgt, src, c[:24, :24].T.copy(), options.n_eigen, options.zoomout_step,
+                   extra=back)
 
     cycle = np.linalg.norm(src.points - src.points[q[p]], axis=1) / src.diameter
     desc = np.linalg.norm(d_src - d_tgt[p], axis=1)
