@@ -1,5 +1,6 @@
 """The command line's ``--server URL`` mode: train, frame and animate through a running
-service (``client.Client``) instead of on this machine. Same options, same files."""
+service (``client.Client``) instead of on this machine, and score a model it trained. Same
+options, same files."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import httpx
 import numpy as np
 
 from client import Client, ProblemError
-from core.cli import parse_weights, read_correspondence_files, write_output
+from core.cli import parse_weights, print_score, read_correspondence_files, write_output
 from core.io import read_keyframe_file, write_frame
 
 
@@ -98,3 +99,10 @@ def animate(api: Client, args: argparse.Namespace) -> int:
     write_output(Path(args.output), data)
     print(f"animation -> {args.output}", file=sys.stderr)
     return 0
+
+
+def score(api: Client, args: argparse.Namespace) -> int:
+    """Scored here, on the model the service trained: the same figures as offline."""
+    from core import artifact  # torch: only where a model is loaded
+
+    return print_score(artifact.loads(api.model(args.model)), args)

@@ -7,6 +7,7 @@
     fourdeform frame MODEL --t T [--kind mesh|points|advected] [--resolution R]
                      [--points FILE [--keyframe K]] -o OUT_FILE
     fourdeform animate MODEL [--t0 T0] [--t1 T1] [--fps F] [--kind K] -o OUT.glb
+    fourdeform score MODEL TRUTH_FILE... --times T... [--kind K] [--same-order] [--json]
 
 ``serve`` is added by the service layer (``app.cli``), so core never imports upward.
 """
@@ -212,7 +213,41 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("-o", "--output", required=True, help="output .glb")
     a.set_defaults(func=cmd_animate)
 
+    s = sub.add_parser("score", help="score the model against ground-truth shapes at given "
+                                     "times (CD, HD, SAσ, vertex RMSE), beside baselines")
+    s.add_argument("model")
+    s.add_argument("truth", nargs="+", help="ground-truth shape files, one per time")
+    s.add_argument("--times", type=float, nargs="+", required=True,
+                   help="the time of each truth file, in the keyframes' time units")
+    s.add_argument("--kind", choices=["mesh", "points", "advected"], help="as for frame")
+    s.add_argument("--resolution", type=int, default=128, help="implicit meshes only")
+    s.add_argument("--same-order", action="store_true",
+                   help="keyframes and truths share one vertex order: adds vertex RMSE and "
+                        "linear interpolation as a baseline")
+    s.add_argument("--samples", type=int, default=20000,
+                   help="surface samples per shape for CD and HD")
+    s.add_argument("--json", action="store_true", help="every figure as JSON, per time too")
+    s.set_defaults(func=cmd_score)
+
     return ap
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    from . import artifact
+
+    return print_score(artifact.loads(Path(args.model).read_bytes()), args)
+
+
+def print_score(model, args: argparse.Namespace) -> int:
+    """``score``'s table (or JSON) for a loaded model, trained here or by a service."""
+    from .io import read_keyframe_file
+    from .scoring import score
+
+    truths = [read_keyframe_file(p) for p in args.truth]
+    result = score(model, truths, args.times, args.kind, args.resolution, args.same_order,
+                   args.samples)
+    print(result.as_json() if args.json else result.as_table())
+    return 0
 
 
 def cmd_animate(args: argparse.Namespace) -> int:

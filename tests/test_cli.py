@@ -1,5 +1,6 @@
 """The offline command line, as a user runs it: real files in, real files out."""
 
+import json
 import os
 import signal
 import stat
@@ -65,6 +66,19 @@ def test_train_then_frames_of_every_kind(tmp_path):
     _run("frame", str(model), "--t", "10", "--points", str(tmp_path / "mine.npy"),
          "--keyframe", "0", "-o", str(tmp_path / "mine_out.npy"))
     assert np.load(tmp_path / "mine_out.npy").shape == (10, 3)
+    # Scored against the truth half-way and beyond the keyframes, beside the baselines.
+    for t, name in ((5, "t5.ply"), (12, "t12.ply")):
+        trimesh.Trimesh(m.vertices + [0.03 * t, 0, 0], m.faces).export(tmp_path / name)
+    truths = [str(tmp_path / "t5.ply"), str(tmp_path / "t12.ply")]
+    table = _run("score", str(model), *truths, "--times", "5", "12", "--same-order").stdout
+    assert table.splitlines()[0].startswith("| method | CD | HD | SAσ | vertex RMSE |")
+    assert "| ours (advected) |" in table and "| linear interpolation |" in table
+    figures = json.loads(_run("score", str(model), *truths, "--times", "5", "12", "--json",
+                              "--kind", "points", "--samples", "2000").stdout)
+    assert figures["kind"] == "points" and "linear interpolation" not in figures["methods"]
+    assert len(figures["methods"]["ours (points)"]["per_time"]["cd"]) == 2
+    odd = _run("score", str(model), truths[0], "--times", "5", "12", check=False)
+    assert odd.returncode == 2 and "1 shape(s), 2 time(s)" in odd.stderr
 
 
 def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -107,6 +108,12 @@ def test_the_command_line_trains_and_queries_through_the_service(service, sphere
     assert np.load(tmp_path / "p.npy").shape == (162, 3)
     anim = _cli("animate", sid, "--fps", "4", "-o", str(tmp_path / "a.glb"), *server)
     assert anim.returncode == 0 and (tmp_path / "a.glb").read_bytes().startswith(b"glTF")
+    # Scored here on the model the service trained, as the offline model file scores.
+    scored = [_cli("score", where, k1, "--times", "1", "--same-order", "--samples", "500",
+                   "--json", *extra) for where, extra in ((sid, server),
+                                                          (str(tmp_path / "m.fdm"), ()))]
+    assert scored[0].returncode == 0, scored[0].stderr
+    assert json.loads(scored[0].stdout) == json.loads(scored[1].stdout)
     # Every correspondence choice of the API is there: "none" for bare clouds, too.
     for i, pts in enumerate(unmatchable_clouds()):
         np.save(tmp_path / f"c{i}.npy", pts)
