@@ -52,8 +52,8 @@ class SpectralOptions:
     k_starts: tuple[int, ...] = (16, 24)  # sizes of the starting functional maps
     k_screen: int = 40              # ZoomOut size while candidates are compared
     # Eigenfunctions added per ZoomOut step. 10 kept more right matches on the body's meshes
-    # (c at 13k no longer refused) but not on procedural meshes, whose gate it let a 6%-right
-    # map through (docs/benchmarks.md, 2026-12-22), so it is a setting.
+    # (c at 13k no longer refused) but not on procedural meshes, whose gate it let maps 4–6%
+    # right through (docs/benchmarks.md, 2026-12-22), so it is a setting.
     zoomout_step: int = 5
     screen_points: int = 1500       # source points used while candidates are compared
     extrinsic_weight: float = 0.1   # weight of aligned positions beside the descriptors
