@@ -1,5 +1,5 @@
-"""The ``fourdeform`` command: the core engine's train/frame/animate/score (offline, or
-through a service with ``--server``) plus ``serve``."""
+"""The ``fourdeform`` command: the core engine's train/frame/frames/animate/score (offline,
+or through a service with ``--server``) plus ``serve``."""
 
 from __future__ import annotations
 
@@ -23,10 +23,11 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     parser = core_cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    # train, frame, animate and score also run against a service (MODEL is then a sequence
-    # id).
+    # train, frame, frames, animate and score also run against a service (MODEL is then a
+    # sequence id).
     for name, twin in (("train", remote.train), ("frame", remote.frame),
-                       ("animate", remote.animate), ("score", remote.score)):
+                       ("frames", remote.frames), ("animate", remote.animate),
+                       ("score", remote.score)):
         command = sub.choices[name]
         remote.add_server_options(command, name)
         command.set_defaults(func=remote.either(command.get_default("func"), twin))

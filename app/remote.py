@@ -1,6 +1,6 @@
-"""The command line's ``--server URL`` mode: train, frame and animate through a running
-service (``client.Client``) instead of on this machine, and score a model it trained. Same
-options, same files."""
+"""The command line's ``--server URL`` mode: train, frame, frames and animate through a
+running service (``client.Client``) instead of on this machine, and score a model it trained.
+Same options, same files."""
 
 from __future__ import annotations
 
@@ -14,8 +14,10 @@ import httpx
 import numpy as np
 
 from client import Client, ProblemError
-from core.cli import parse_weights, print_score, read_correspondence_files, write_output
+from core.cli import (frame_paths, parse_weights, print_score, read_correspondence_files,
+                      write_output)
 from core.io import read_keyframe_file, write_frame
+from core.keyframes import InvalidInput
 
 
 def add_server_options(parser: argparse.ArgumentParser, what: str) -> None:
@@ -91,6 +93,32 @@ def frame(api: Client, args: argparse.Namespace) -> int:
     data = api.frame_bytes(args.model, args.t, fmt, kind=args.kind, resolution=args.resolution,
                            largest_only=args.largest_only or None)
     write_output(Path(args.output), data)
+    return 0
+
+
+def frames(api: Client, args: argparse.Namespace) -> int:
+    from core.animation import frame_times
+
+    status = api.get(args.model)
+    keys = np.asarray(status["times"], np.float64)
+    t0 = float(keys[0]) if args.t0 is None else args.t0
+    t1 = float(keys[-1]) if args.t1 is None else args.t1
+    times = frame_times(t0, t1, args.fps, args.max_frames)
+    lo, hi = status["extrapolation"]
+    if times[0] < lo or times[-1] > hi:  # refused before any frame is written, not midway
+        raise InvalidInput(f"frames from t={t0:g} to t={t1:g} leave the span the service "
+                           f"serves, [{lo:g}, {hi:g}]")
+    paths = frame_paths(args.output, times)
+    k = int(np.argmin(np.abs(keys - t0))) if args.source_keyframe is None \
+        else args.source_keyframe  # as offline: one keyframe carried through every frame
+    for path, t in zip(paths, times):
+        data = api.frame_bytes(args.model, float(t), path.suffix.lower().lstrip("."),
+                               kind=args.kind, resolution=args.resolution,
+                               largest_only=args.largest_only or None, source_keyframe=k)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_output(path, data)
+    print(f"{len(times)} frames from t={t0:g} to t={t1:g} -> {paths[0]} … {paths[-1]}",
+          file=sys.stderr)
     return 0
 
 

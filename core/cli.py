@@ -6,6 +6,7 @@
                      [--weight NAME=VALUE]...
     fourdeform frame MODEL --t T [--kind mesh|points|advected] [--resolution R]
                      [--points FILE [--keyframe K]] -o OUT_FILE
+    fourdeform frames MODEL [--t0 T0] [--t1 T1] --fps F [--kind K] -o 'OUT_{i:04d}.ply'
     fourdeform animate MODEL [--t0 T0] [--t1 T1] [--fps F] [--kind K] -o OUT.glb
     fourdeform score MODEL TRUTH_FILE... --times T... [--kind K] [--same-order] [--json]
 
@@ -154,6 +155,53 @@ def cmd_frame(args: argparse.Namespace) -> int:
     return 0
 
 
+def frame_paths(pattern: str, times: np.ndarray) -> list[Path]:
+    """One output path per frame time, from ``pattern``'s fields ``{i}`` (the frame's number)
+    and ``{t}`` (its time), checked before any frame is made."""
+    from .io import WRITE_FORMATS
+
+    example = "e.g. walk_{i:04d}.ply"
+    try:
+        paths = [Path(pattern.format(i=i, t=float(t))) for i, t in enumerate(times)]
+    except (KeyError, IndexError, ValueError):
+        raise InvalidInput(f"-o {pattern!r}: its fields are {{i}} (the frame's number) and "
+                           f"{{t}} (its time), {example}") from None
+    if len(set(paths)) < len(paths):
+        raise InvalidInput(f"-o {pattern!r} names one file for several frames: put {{i}} in "
+                           f"it, {example}")
+    formats = {p.suffix.lower().lstrip(".") for p in paths}
+    if not formats <= set(WRITE_FORMATS):
+        raise InvalidInput(f"-o {pattern!r}: frames are written as "
+                           f"{', '.join(WRITE_FORMATS)}")
+    return paths
+
+
+def cmd_frames(args: argparse.Namespace) -> int:
+    from . import artifact
+    from .animation import frame_times
+    from .frames import frame_at
+    from .io import write_frame
+
+    model = artifact.loads(Path(args.model).read_bytes())
+    t0 = model.timeline.start if args.t0 is None else args.t0
+    t1 = model.timeline.end if args.t1 is None else args.t1
+    times = frame_times(t0, t1, args.fps, args.max_frames)
+    paths = frame_paths(args.output, times)
+    # One keyframe carried through the whole series, so that carried frames share its
+    # vertex order, as an animation's morph targets do.
+    k = model.timeline.nearest_keyframe(t0) if args.source_keyframe is None \
+        else args.source_keyframe
+    for path, t in zip(paths, times):
+        frame = frame_at(model, float(t), args.kind, resolution=args.resolution,
+                         largest_only=args.largest_only, source_keyframe=k)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_output(path, write_frame(frame.vertices, frame.faces,
+                                       path.suffix.lower().lstrip(".")))
+    print(f"{len(times)} frames ({frame.kind}) from t={t0:g} to t={t1:g} -> {paths[0]} … "
+          f"{paths[-1]}", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fourdeform", description="4Deform shape interpolation")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -198,6 +246,23 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--keyframe", type=int, default=0)
     f.add_argument("-o", "--output", required=True, help="output file (.ply .obj .glb .npy .json)")
     f.set_defaults(func=cmd_frame)
+
+    fs = sub.add_parser("frames", help="write the shape at every frame from t0 to t1, one "
+                                       "file each (e.g. a 1 fps capture at 30 fps)")
+    fs.add_argument("model")
+    fs.add_argument("--t0", type=float, help="first frame time (default: the first keyframe)")
+    fs.add_argument("--t1", type=float, help="last frame time (default: the last keyframe)")
+    fs.add_argument("--fps", type=float, required=True)
+    fs.add_argument("--kind", choices=["mesh", "points", "advected"], help="as for frame")
+    fs.add_argument("--source-keyframe", type=int,
+                    help="the keyframe carried through every frame (default: nearest to t0)")
+    fs.add_argument("--resolution", type=int, default=128, help="implicit meshes only")
+    fs.add_argument("--largest-only", action="store_true")
+    fs.add_argument("--max-frames", type=int, default=1000)
+    fs.add_argument("-o", "--output", required=True,
+                    help="file name pattern with {i} (the frame's number) and optionally {t} "
+                         "(its time), e.g. 'out/walk_{i:04d}.ply' (.ply .obj .glb .npy .json)")
+    fs.set_defaults(func=cmd_frames)
 
     a = sub.add_parser("animate", help="write the motion from t0 to t1 as one animated glTF")
     a.add_argument("model")

@@ -66,6 +66,22 @@ def test_train_then_frames_of_every_kind(tmp_path):
     _run("frame", str(model), "--t", "10", "--points", str(tmp_path / "mine.npy"),
          "--keyframe", "0", "-o", str(tmp_path / "mine_out.npy"))
     assert np.load(tmp_path / "mine_out.npy").shape == (10, 3)
+    # A series of frames, one file each, all carried from keyframe 0: one vertex order.
+    series = _run("frames", str(model), "--fps", "0.5", "--kind", "points", "-o",
+                  str(tmp_path / "series" / "f_{i:02d}_{t:g}.npy"))
+    assert "6 frames (points) from t=0 to t=10" in series.stderr
+    names = sorted(p.name for p in (tmp_path / "series").iterdir())
+    assert names == ["f_00_0.npy", "f_01_2.npy", "f_02_4.npy", "f_03_6.npy", "f_04_8.npy",
+                     "f_05_10.npy"]
+    first, last = (np.load(tmp_path / "series" / n) for n in (names[0], names[-1]))
+    assert np.allclose(first, m.vertices, atol=1e-5) and last.shape == first.shape
+    _run("frame", str(model), "--t", "2", "--kind", "points", "-o", str(tmp_path / "p2.npy"))
+    assert np.allclose(np.load(tmp_path / "series" / "f_01_2.npy"), np.load(tmp_path / "p2.npy"))
+    for pattern, said in (("same.ply", "names one file for several frames"),
+                          ("f_{n}.ply", "its fields are {i}"), ("f_{i}.xyz", "written as")):
+        bad = _run("frames", str(model), "--fps", "0.5", "-o", str(tmp_path / pattern),
+                   check=False)
+        assert bad.returncode == 2 and said in bad.stderr, bad.stderr
     # Scored against the truth half-way and beyond the keyframes, beside the baselines.
     for t, name in ((5, "t5.ply"), (12, "t12.ply")):
         trimesh.Trimesh(m.vertices + [0.03 * t, 0, 0], m.faces).export(tmp_path / name)

@@ -108,6 +108,20 @@ def test_the_command_line_trains_and_queries_through_the_service(service, sphere
     assert np.load(tmp_path / "p.npy").shape == (162, 3)
     anim = _cli("animate", sid, "--fps", "4", "-o", str(tmp_path / "a.glb"), *server)
     assert anim.returncode == 0 and (tmp_path / "a.glb").read_bytes().startswith(b"glTF")
+    # A series of frames through the service, as the offline model file gives them.
+    for where, extra, out in ((sid, server, "remote"), (str(tmp_path / "m.fdm"), (), "local")):
+        got = _cli("frames", where, "--fps", "2", "--kind", "points", "-o",
+                   str(tmp_path / out / "f_{i}.npy"), *extra)
+        assert got.returncode == 0, got.stderr
+    for i in range(3):  # t = 0, 0.5, 1 (the keyframes span 0..1)
+        assert np.allclose(np.load(tmp_path / "remote" / f"f_{i}.npy"),
+                           np.load(tmp_path / "local" / f"f_{i}.npy"), atol=1e-5)
+    assert sorted(p.name for p in (tmp_path / "remote").iterdir()) == [
+        "f_0.npy", "f_1.npy", "f_2.npy"]
+    beyond = _cli("frames", sid, "--fps", "2", "--t1", "9", "-o",
+                  str(tmp_path / "beyond" / "f_{i}.ply"), *server)
+    assert beyond.returncode == 2 and "leave the span the service serves" in beyond.stderr
+    assert not (tmp_path / "beyond").exists()
     # Scored here on the model the service trained, as the offline model file scores.
     scored = [_cli("score", where, k1, "--times", "1", "--same-order", "--samples", "500",
                    "--json", *extra) for where, extra in ((sid, server),
