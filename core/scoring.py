@@ -35,7 +35,7 @@ TRUTH = "ground truth"
 
 @dataclass
 class MethodScore:
-    """One method's figures at every scored time (``None`` where it has none)."""
+    """One method's figures at every scored time (a list left empty where it has none)."""
 
     method: str
     cd: list[float] = field(default_factory=list)
