@@ -15,7 +15,7 @@ import numpy as np
 
 from client import Client, ProblemError
 from core.cli import (frame_paths, parse_weights, print_score, read_correspondence_files,
-                      write_output)
+                      series_progress, write_output)
 from core.io import read_keyframe_file, write_frame
 from core.keyframes import InvalidInput
 
@@ -111,12 +111,14 @@ def frames(api: Client, args: argparse.Namespace) -> int:
     paths = frame_paths(args.output, times)
     k = int(np.argmin(np.abs(keys - t0))) if args.source_keyframe is None \
         else args.source_keyframe  # as offline: one keyframe carried through every frame
-    for path, t in zip(paths, times):
+    written = series_progress(len(times))
+    for i, (path, t) in enumerate(zip(paths, times)):
         data = api.frame_bytes(args.model, float(t), path.suffix.lower().lstrip("."),
                                kind=args.kind, resolution=args.resolution,
                                largest_only=args.largest_only or None, source_keyframe=k)
         path.parent.mkdir(parents=True, exist_ok=True)
         write_output(path, data)
+        written(i)
     print(f"{len(times)} frames from t={t0:g} to t={t1:g} -> {paths[0]} … {paths[-1]}",
           file=sys.stderr)
     return 0

@@ -155,6 +155,20 @@ def cmd_frame(args: argparse.Namespace) -> int:
     return 0
 
 
+def series_progress(n: int, every_s: float = 5.0):
+    """A callable that, told frame i of ``n`` is written, prints a line at most every
+    ``every_s`` seconds (a long series of implicit meshes is minutes of silence otherwise)."""
+    start = last = time.perf_counter()
+
+    def written(i: int) -> None:
+        nonlocal last
+        now = time.perf_counter()
+        if now - last >= every_s and i + 1 < n:
+            last = now
+            print(f"  frame {i + 1:5d} of {n}  {now - start:.0f}s", file=sys.stderr)
+    return written
+
+
 def frame_paths(pattern: str, times: np.ndarray) -> list[Path]:
     """One output path per frame time, from ``pattern``'s fields ``{i}`` (the frame's number)
     and ``{t}`` (its time), checked before any frame is made."""
@@ -191,12 +205,14 @@ def cmd_frames(args: argparse.Namespace) -> int:
     # vertex order, as an animation's morph targets do.
     k = model.timeline.nearest_keyframe(t0) if args.source_keyframe is None \
         else args.source_keyframe
-    for path, t in zip(paths, times):
+    written = series_progress(len(times))
+    for i, (path, t) in enumerate(zip(paths, times)):
         frame = frame_at(model, float(t), args.kind, resolution=args.resolution,
                          largest_only=args.largest_only, source_keyframe=k)
         path.parent.mkdir(parents=True, exist_ok=True)
         write_output(path, write_frame(frame.vertices, frame.faces,
                                        path.suffix.lower().lstrip(".")))
+        written(i)
     print(f"{len(times)} frames ({frame.kind}) from t={t0:g} to t={t1:g} -> {paths[0]} … "
           f"{paths[-1]}", file=sys.stderr)
     return 0

@@ -14,7 +14,7 @@ import pytest
 import trimesh
 
 from core import artifact
-from core.cli import write_output
+from core.cli import series_progress, write_output
 from core.config import LossWeights
 from core.io import read_keyframe_file
 from service_harness import unmatchable_clouds
@@ -95,6 +95,15 @@ def test_train_then_frames_of_every_kind(tmp_path):
     assert len(figures["methods"]["ours (points)"]["per_time"]["cd"]) == 2
     odd = _run("score", str(model), truths[0], "--times", "5", "12", check=False)
     assert odd.returncode == 2 and "1 shape(s), 2 time(s)" in odd.stderr
+
+
+def test_a_series_of_frames_says_how_far_it_is_and_not_after_its_last(capsys):
+    written = series_progress(3, every_s=0.0)
+    for i in range(3):
+        written(i)
+    lines = capsys.readouterr().err.splitlines()
+    assert [line.split()[:4] for line in lines] == [["frame", "1", "of", "3"],
+                                                    ["frame", "2", "of", "3"]]
 
 
 def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path):
