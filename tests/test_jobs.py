@@ -136,7 +136,8 @@ def test_stale_queued_jobs_are_sent_only_as_far_as_the_broker_is_short(store):
 
 
 def test_an_expired_lease_whose_message_came_back_is_not_sent_twice(store):
-    # A killed pool process's message is put back by Celery itself (reject_on_worker_lost).
+    # Its job's message waits in the broker already (sent again by another reaper, or left
+    # by a worker killed whole): the job is re-queued, and nothing more is sent.
     sid = _expired_training_job(store)
     assert store.reap(max_attempts=3, requeue_after_s=3600, in_broker=1) == []
     assert _status(store, sid) == "queued"

@@ -93,6 +93,26 @@ def test_failed_rounds_are_logged_counted_and_reported_once_the_database_answers
     assert "OperationalError" in health.last_error
 
 
+def test_a_message_the_worker_holds_counts_as_waiting_in_the_broker(store):
+    # Between one pool process and the next the worker holds a job's message, out of the
+    # broker's queue: that job is not lost, and a stale one is not sent again beside it.
+    sent: list[str] = []
+    held, other = _queued(store), _queued(store)
+    with store.sessions.begin() as s:
+        for sid in (held, other):
+            s.get(SequenceRow, sid).updated_at = utcnow().replace(year=2000)
+    reaper = Reaper(store, "w1", parent=-1, count_queued=lambda: 1, send=sent.append)
+    reaper.took(held)
+    reaper.round(timeout_s=60)
+    assert sent == [] and reaper.held == {held}
+    store.claim(held, "w1/x", lease_s=60, max_attempts=3)  # started: no longer held
+    reaper.round(timeout_s=60)
+    assert reaper.held == set() and sent == []  # the other job's message still waits
+    loses = Reaper(store, "w2", parent=-1, count_queued=lambda: 0, send=sent.append)
+    loses.round(timeout_s=60)
+    assert sent == [other]  # nothing waits and nothing is held: the message was lost
+
+
 def test_reap_sends_what_the_store_says_and_no_more(store):
     sent: list[str] = []
     with store.sessions.begin() as s:

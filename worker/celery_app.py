@@ -46,7 +46,11 @@ celery.conf.update(
     result_backend=None,
     task_ignore_result=True,
     task_acks_late=True,
-    task_reject_on_worker_lost=True,
+    # A killed pool process's message is acknowledged, not put back: its job's row is
+    # re-queued and sent again by the reaper once the lease lapses, which is the only way
+    # a redelivery can claim it anyway. Put back as well, it made a second copy whenever
+    # the reaper sent the job while the worker held the first (chaos test: 4 for 3 jobs).
+    task_reject_on_worker_lost=False,
     worker_prefetch_multiplier=1,
     worker_max_tasks_per_child=1,
     worker_proc_alive_timeout=settings.pool_start_timeout_s,

@@ -82,6 +82,9 @@ class Reaper:
         self.store, self.worker, self.parent = store, worker, parent
         self.count_queued, self.send = count_queued, send
         self.received: dict[str, datetime] = {}  # job id → when the worker got its message
+        # Of those, the ones it holds and has not started: out of the broker's queue, but
+        # still to be delivered, so as good as waiting there (``reap``).
+        self.held: set[str] = set()
         self.stalled_since: datetime | None = None
         self.errors = 0
         self.last_error: str | None = None
@@ -95,6 +98,7 @@ class Reaper:
         for sid in list(self.received):
             if sid not in unclaimed:  # claimed (or finished elsewhere, or deleted)
                 del self.received[sid]
+        self.held = unclaimed
         now = utcnow()
         late = [sid for sid in unclaimed
                 if (now - self.received[sid]).total_seconds() > timeout_s]
@@ -120,9 +124,13 @@ class Reaper:
         """Re-queue expired leases and re-send lost messages; returns the ids sent."""
         settings = get_settings()
         waiting = self.count_queued()
+        # A message the worker has taken from the queue but not started (between a pool
+        # process and the next) is missing from the count, not lost: counted as waiting, or
+        # a stale queued job was sent again beside it (4 messages for 3 jobs, chaos test).
         # A broker that cannot be asked cannot take a message either: transitions only.
         resend = self.store.reap(settings.max_attempts, settings.requeue_after_s,
-                                 in_broker=waiting if waiting is not None else 2**31)
+                                 in_broker=waiting + len(self.held) if waiting is not None
+                                 else 2**31)
         for sid in resend:
             self.send(sid)
         return resend
