@@ -20,8 +20,12 @@ from webhook_receiver import Receiver
 from app.webhooks import signature
 
 TRAIN = draft_manifest(6)
+# Training at the API's priority here: at niceness 10 beside another test file's training
+# the pool process was once starved past its whole 6-s budget, and no progress was seen on
+# the way (CI, 2026-12-24). What niceness buys is measured by bench.load, not here.
 HOOKS = {"webhook_secret": "whsec_" + "c2VydmljZSB0ZXN0IHNlY3JldA==",
-         "webhook_hosts": "127.0.0.1", "webhook_backoff_s": 0.2, "webhook_poll_s": 0.2}
+         "webhook_hosts": "127.0.0.1", "webhook_backoff_s": 0.2, "webhook_poll_s": 0.2,
+         "worker_nice": 0}
 
 
 def _reset_postgres() -> None:
