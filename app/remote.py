@@ -15,7 +15,7 @@ import numpy as np
 
 from client import Client, ProblemError
 from core.cli import (frame_paths, parse_weights, print_score, read_correspondence_files,
-                      series_progress, write_output)
+                      write_output, write_series)
 from core.io import read_keyframe_file, write_frame
 from core.keyframes import InvalidInput
 
@@ -98,27 +98,23 @@ def frame(api: Client, args: argparse.Namespace) -> int:
 
 def frames(api: Client, args: argparse.Namespace) -> int:
     from core.animation import frame_times
+    from core.model import Timeline
 
     status = api.get(args.model)
-    keys = np.asarray(status["times"], np.float64)
-    t0 = float(keys[0]) if args.t0 is None else args.t0
-    t1 = float(keys[-1]) if args.t1 is None else args.t1
+    keys = Timeline(np.asarray(status["times"], np.float64))
+    t0 = keys.start if args.t0 is None else args.t0
+    t1 = keys.end if args.t1 is None else args.t1
     times = frame_times(t0, t1, args.fps, args.max_frames)
     lo, hi = status["extrapolation"]
     if times[0] < lo or times[-1] > hi:  # refused before any frame is written, not midway
         raise InvalidInput(f"frames from t={t0:g} to t={t1:g} leave the span the service "
                            f"serves, [{lo:g}, {hi:g}]")
     paths = frame_paths(args.output, times)
-    k = int(np.argmin(np.abs(keys - t0))) if args.source_keyframe is None \
+    k = keys.nearest_keyframe(t0) if args.source_keyframe is None \
         else args.source_keyframe  # as offline: one keyframe carried through every frame
-    written = series_progress(len(times))
-    for i, (path, t) in enumerate(zip(paths, times)):
-        data = api.frame_bytes(args.model, float(t), path.suffix.lower().lstrip("."),
-                               kind=args.kind, resolution=args.resolution,
-                               largest_only=args.largest_only or None, source_keyframe=k)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_output(path, data)
-        written(i)
+    write_series(paths, times, lambda t, fmt: api.frame_bytes(
+        args.model, t, fmt, kind=args.kind, resolution=args.resolution,
+        largest_only=args.largest_only or None, source_keyframe=k))
     print(f"{len(times)} frames from t={t0:g} to t={t1:g} -> {paths[0]} … {paths[-1]}",
           file=sys.stderr)
     return 0

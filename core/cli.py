@@ -20,11 +20,15 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from .keyframes import (InvalidInput, PairCorrespondence, Sequence, same_order_correspondence,
                         subsample_correspondence)
+
+if TYPE_CHECKING:
+    from .model import ShapeModel
 
 
 def read_correspondence_file(path: Path) -> PairCorrespondence:
@@ -169,6 +173,17 @@ def series_progress(n: int, every_s: float = 5.0):
     return written
 
 
+def write_series(paths: list[Path], times: np.ndarray,
+                 render: Callable[[float, str], bytes]) -> None:
+    """Each frame's bytes (``render(t, format)``) written to its path as it is made."""
+    written = series_progress(len(times))
+    for i, (path, t) in enumerate(zip(paths, times)):
+        data = render(float(t), path.suffix.lower().lstrip("."))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_output(path, data)
+        written(i)
+
+
 def frame_paths(pattern: str, times: np.ndarray) -> list[Path]:
     """One output path per frame time, from ``pattern``'s fields ``{i}`` (the frame's number)
     and ``{t}`` (its time), checked before any frame is made."""
@@ -205,15 +220,16 @@ def cmd_frames(args: argparse.Namespace) -> int:
     # vertex order, as an animation's morph targets do.
     k = model.timeline.nearest_keyframe(t0) if args.source_keyframe is None \
         else args.source_keyframe
-    written = series_progress(len(times))
-    for i, (path, t) in enumerate(zip(paths, times)):
-        frame = frame_at(model, float(t), args.kind, resolution=args.resolution,
+    kinds = []
+
+    def render(t: float, fmt: str) -> bytes:
+        frame = frame_at(model, t, args.kind, resolution=args.resolution,
                          largest_only=args.largest_only, source_keyframe=k)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_output(path, write_frame(frame.vertices, frame.faces,
-                                       path.suffix.lower().lstrip(".")))
-        written(i)
-    print(f"{len(times)} frames ({frame.kind}) from t={t0:g} to t={t1:g} -> {paths[0]} … "
+        kinds.append(frame.kind)
+        return write_frame(frame.vertices, frame.faces, fmt)
+
+    write_series(paths, times, render)
+    print(f"{len(times)} frames ({kinds[-1]}) from t={t0:g} to t={t1:g} -> {paths[0]} … "
           f"{paths[-1]}", file=sys.stderr)
     return 0
 
@@ -319,7 +335,7 @@ def cmd_score(args: argparse.Namespace) -> int:
     return print_score(artifact.loads(Path(args.model).read_bytes()), args)
 
 
-def print_score(model, args: argparse.Namespace) -> int:
+def print_score(model: "ShapeModel", args: argparse.Namespace) -> int:
     """``score``'s table (or JSON) for a loaded model, trained here or by a service."""
     from .io import read_keyframe_file
     from .scoring import score

@@ -69,9 +69,9 @@ class Score:
     def as_table(self) -> str:
         """A markdown table: mean CD and HD over the times, SAσ, mean vertex RMSE, and CD as
         a ratio to the first baseline (linear interpolation where there is one)."""
-        base = next(m.summary()["cd"] for m in self.methods if m.method in (LINEAR, NEAREST))
-        lines = ["| method | CD | HD | SAσ | vertex RMSE | CD × " +
-                 (LINEAR if any(m.method == LINEAR for m in self.methods) else NEAREST) + " |",
+        first = next(m for m in self.methods if m.method in (LINEAR, NEAREST))
+        base = first.summary()["cd"]
+        lines = [f"| method | CD | HD | SAσ | vertex RMSE | CD × {first.method} |",
                  "|---|---|---|---|---|---|"]
         for m in self.methods:
             s = m.summary()

@@ -82,12 +82,15 @@ class Reaper:
         self.store, self.worker, self.parent = store, worker, parent
         self.count_queued, self.send = count_queued, send
         self.received: dict[str, datetime] = {}  # job id → when the worker got its message
-        # Of those, the ones it holds and has not started: out of the broker's queue, but
-        # still to be delivered, so as good as waiting there (``reap``).
-        self.held: set[str] = set()
         self.stalled_since: datetime | None = None
         self.errors = 0
         self.last_error: str | None = None
+
+    @property
+    def held(self) -> set[str]:
+        """The messages the worker holds and has not started (``received`` as the last
+        ``watch_starts`` left it): out of the broker's queue, still to be delivered."""
+        return set(self.received)
 
     def took(self, sequence_id: str) -> None:
         self.received.setdefault(sequence_id, utcnow())
@@ -98,7 +101,6 @@ class Reaper:
         for sid in list(self.received):
             if sid not in unclaimed:  # claimed (or finished elsewhere, or deleted)
                 del self.received[sid]
-        self.held = unclaimed
         now = utcnow()
         late = [sid for sid in unclaimed
                 if (now - self.received[sid]).total_seconds() > timeout_s]
