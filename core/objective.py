@@ -198,19 +198,33 @@ def carry_levels(net: FourDeformNet, y: Tensor, code: Tensor, cfg: TrainConfig,
     return out
 
 
+def flowing_rows(batch: Batch) -> Rows:
+    """The rows the flow carries in a step: matches, then surface, then near-surface samples
+    of each pair's keyframe k."""
+    return Rows.cat([batch.match, batch.src_surface, batch.src_near])
+
+
 def step_losses(net: FourDeformNet, batch: Batch, cfg: TrainConfig, coupling: float,
-                train_velocity: bool, durations: Tensor | None = None) -> dict[str, Tensor]:
+                train_velocity: bool, durations: Tensor | None = None,
+                landed: Tensor | None = None) -> dict[str, Tensor]:
     """All loss terms of one step, unweighted. ``coupling`` > 0 adds the φ–V terms;
     ``durations`` (each pair's length in caller time) adds velocity continuity at the
-    keyframes two pairs share."""
+    keyframes two pairs share. ``landed`` (V frozen only): each flowing row's landing
+    residual R, so that φ is held to the paths as served, Φ(x, s) + s·R(x), moving at
+    V + R."""
     out: dict[str, Tensor] = {}
     n_match, n_surf = len(batch.match.x), len(batch.src_surface.x)
-    flowing = Rows.cat([batch.match, batch.src_surface, batch.src_near])
+    flowing = flowing_rows(batch)
     code = net.pair_code(flowing.pair)
     couple = coupling > 0.0
 
     with torch.set_grad_enabled(train_velocity and torch.is_grad_enabled()):
         flow = rollout(net, flowing.x, code, cfg, jet_at_end=couple, level_s=batch.level_s)
+    if landed is not None:
+        if train_velocity:  # R was measured on a frozen V: a moving V would outdate it
+            raise ValueError("landed paths need a frozen velocity field")
+        flow.levels = [x + s * landed for x, s in zip(flow.levels, flow.s)]
+        flow.v = [v + landed for v in flow.v]
     if train_velocity:
         # The Laplacian costs twice the Jacobian: take it on the box samples and on a fixed
         # share of the flow's points (an unbiased subsample of the same integral).

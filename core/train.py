@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from . import coverage, landing
 from .advect import advect_normalised
@@ -30,7 +31,8 @@ from .keyframes import Keyframe, Normalisation, Sequence
 from .landing import PairLanding
 from .model import FourDeformNet, ShapeModel, Timeline
 from .normals import oriented_normals
-from .objective import carry, carry_levels, draw_batch, step_losses, total_loss
+from .objective import (Rows, carry, carry_levels, draw_batch, flowing_rows, step_losses,
+                        total_loss)
 from .runtime import configure_torch
 from .sampling import CarriedSurface, PairData, pair_data, surface_pool
 
@@ -158,6 +160,7 @@ class Trainer:
         self.step = 0
         self.elapsed = 0.0
         self.coverage_done = 0   # how many of cfg.coverage_checks have been done
+        self.landing: dict[int, PairLanding] | None = None   # once V is frozen
         tl = prepared.timeline
         self.durations = torch.tensor([tl.duration(p) for p in range(tl.n_pairs)],
                                       dtype=torch.float32)
@@ -195,8 +198,11 @@ class Trainer:
             self.update_carried()
         batch = draw_batch(self._pairs_for_step(), self.cfg, self.data.box_lo,
                            self.data.box_hi, self.gen)
+        landed = None
+        if not train_velocity and self.cfg.landed_finetune:
+            landed = landed_offsets(flowing_rows(batch), self._frozen_landing())
         terms = step_losses(self.net, batch, self.cfg, coupling, train_velocity,
-                            self.durations)
+                            self.durations, landed)
         loss = total_loss(terms, self.cfg, coupling)
         self.opt_phi.zero_grad(set_to_none=True)
         self.opt_v.zero_grad(set_to_none=True)
@@ -284,12 +290,24 @@ class Trainer:
                 last_ckpt = self.elapsed
         return TrainResult(self.model(), self.step, self.elapsed, history, self.data.matches)
 
-    def model(self) -> ShapeModel:
+    def _bare_model(self) -> ShapeModel:
         d = self.data
         unmatched = [m.pair for m in d.matches if m.count == 0]
-        model = ShapeModel(self.net, d.timeline, d.normalisation, d.keyframes, self.cfg,
-                           unmatched_pairs=unmatched)
-        model.landing = fit_landing(model, d.pairs)
+        return ShapeModel(self.net, d.timeline, d.normalisation, d.keyframes, self.cfg,
+                          unmatched_pairs=unmatched)
+
+    def _frozen_landing(self) -> dict[int, PairLanding]:
+        """Landing measured once V is frozen (the fine-tune phase): what the model will
+        serve, so it is measured once and kept for ``model``."""
+        if self.landing is None:
+            self.landing = fit_landing(self._bare_model(), self.data.pairs)
+        return self.landing
+
+    def model(self) -> ShapeModel:
+        model = self._bare_model()
+        # V and the latent codes do not change after ``_frozen_landing`` measured it.
+        model.landing = self.landing if self.landing is not None else \
+            fit_landing(model, self.data.pairs)
         return model
 
     def checkpoint(self) -> bytes:
@@ -379,6 +397,17 @@ def fit_landing(model: ShapeModel, pairs: list[PairData]) -> dict[int, PairLandi
                                            source_mesh=spread(pair.index),
                                            target_mesh=spread(pair.index + 1))
     return out
+
+
+def landed_offsets(rows: Rows, fields: dict[int, PairLanding]) -> Tensor:
+    """Each row's landing residual R (forward, from keyframe k), zero on a pair without."""
+    out = np.zeros((len(rows.x), 3))
+    pairs = rows.pair.numpy()
+    for pair, fit in fields.items():
+        on = pairs == pair
+        if on.any():
+            out[on] = fit.field(rows.x[on].numpy().astype(np.float64), forward=True)
+    return torch.from_numpy(out).to(rows.x.dtype)
 
 
 def _normalised_mesh(model: ShapeModel, k: int) -> landing.Mesh | None:

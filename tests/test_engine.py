@@ -16,9 +16,9 @@ from core.correspondence import PairMatches
 from core.frames import (MAX_KEPT_SURFACES, default_kind, deform, frame_at,
                          keyframe_surface)
 from core.keyframes import (Keyframe, Normalisation, PairCorrespondence, Sequence,
-                            same_order_correspondence)
+                            same_order_correspondence, subsample_correspondence)
 from core.model import FourDeformNet, ShapeModel, Timeline
-from core.train import TrainingCancelled, train
+from core.train import Trainer, TrainingCancelled, fit_landing, prepare, train
 
 FAST = dict(steps=300, budget_s=None, pool_size=3000, batch_matches=256, batch_surface=128,
             batch_near=64, batch_box=256)
@@ -167,6 +167,24 @@ def test_cancel_checkpoint_and_resume():
     full = train(seq, cfg)
     np.testing.assert_allclose(frame_at(resumed.model, 0.5, "points").vertices,
                                frame_at(full.model, 0.5, "points").vertices, atol=1e-4)
+
+
+def test_a_landed_fine_tune_serves_the_landing_it_was_fitted_to():
+    """The fine-tune holds φ to the paths landing serves; measured once V froze, that landing
+    is the one the model keeps, the same as measuring it again on the final model."""
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    a, b = Keyframe(m.vertices, m.faces), Keyframe(m.vertices + [0.3, 0, 0], m.faces)
+    matches = subsample_correspondence(same_order_correspondence(a, b), 0.1,
+                                       np.random.default_rng(0))
+    cfg = TrainConfig(**{**FAST, "steps": 60, "finetune_fraction": 0.3,
+                         "landed_finetune": True})
+    trainer = Trainer(prepare(Sequence([a, b], correspondences=[matches]), cfg), cfg)
+    result = trainer.run()
+    assert trainer.landing is not None and 0 in trainer.landing  # measured in the fine-tune
+    again = fit_landing(result.model, trainer.data.pairs)[0]
+    np.testing.assert_allclose(result.model.landing[0].forward, again.forward, atol=1e-6)
+    np.testing.assert_allclose(result.model.landing[0].backward, again.backward, atol=1e-6)
+    assert np.abs(again.forward).max() > 1e-4  # a residual to land, not an empty field
 
 
 def test_matching_is_reported_and_can_be_cancelled_before_training():

@@ -9,8 +9,8 @@ from core import losses as L
 from core.config import LossWeights, TrainConfig
 from core.keyframes import Keyframe, PairCorrespondence
 from core.model import FourDeformNet
-from core.objective import (Flow, Rows, _carried_normals, draw_batch, level_times, rollout,
-                            step_losses)
+from core.objective import (Flow, Rows, _carried_normals, draw_batch, flowing_rows, level_times,
+                            rollout, step_losses)
 from core.sampling import CarriedSurface, pair_data, surface_pool
 
 
@@ -85,6 +85,35 @@ def test_the_ramp_holds_each_carried_sample_to_its_share_of_where_the_flow_ends(
                                L.surface_loss(torch.cat([p[:on] for p in phi[1:]])),
                                rtol=1e-5, atol=1e-7)
     assert float(plain["surface_flow"]) != pytest.approx(float(terms["surface_flow"]))
+
+
+def test_landed_paths_move_every_carried_level_by_its_share_of_the_residual():
+    """With V frozen, ``landed`` moves a row carried to level s by s·R and its velocity by R:
+    the surface and level-set terms along the flow are taken there."""
+    cfg, net, batch = _setup()
+    flowing = flowing_rows(batch)
+    landed = 0.05 * torch.randn(len(flowing.x), 3, generator=torch.Generator().manual_seed(2))
+    terms = step_losses(net, batch, cfg, coupling=1.0, train_velocity=False, landed=landed)
+    on = len(batch.match.x) + len(batch.src_surface.x)
+    code = net.pair_code(flowing.pair)
+    flow = rollout(net, flowing.x, code, cfg, jet_at_end=True, level_s=batch.level_s)
+    phi, grad, dphi = [], [], []
+    for x, s in zip(flow.levels, flow.s):
+        p, g, d = net.phi_with_grad(x + s * landed, torch.full((len(x), 1), s), code)
+        phi.append(p.detach()), grad.append(g.detach()), dphi.append(d.detach())
+    torch.testing.assert_close(terms["surface_flow"].detach(),
+                               L.surface_loss(torch.cat([p[:on] for p in phi[1:]])),
+                               rtol=1e-5, atol=1e-7)
+    residual = L.level_set_residual(torch.cat(phi), torch.cat(grad), torch.cat(dphi),
+                                    torch.cat([v + landed for v in flow.v]).detach(),
+                                    torch.cat(flow.jac).detach(), cfg.level_set_lambda)
+    torch.testing.assert_close(terms["level_set"].detach(), residual, rtol=1e-4, atol=1e-7)
+    # The keyframe's own samples (level 0) do not move.
+    plain = step_losses(net, batch, cfg, coupling=1.0, train_velocity=False)
+    torch.testing.assert_close(terms["surface"], plain["surface"])
+    assert float(plain["surface_flow"]) != pytest.approx(float(terms["surface_flow"]))
+    with pytest.raises(ValueError, match="frozen"):
+        step_losses(net, batch, cfg, coupling=1.0, train_velocity=True, landed=landed)
 
 
 def test_normals_along_the_flow_only_where_the_normals_come_from_faces():
