@@ -70,7 +70,10 @@ class FourDeformNet(nn.Module):
 
     def pair_code(self, pairs: Tensor) -> Tensor:
         """(N,) pair indices → (N, 2·latent_dim) codes z_p ⊕ z_{p+1}."""
-        return torch.cat([self.latents[pairs], self.latents[pairs + 1]], dim=-1)
+        # index_select, not indexing: indexing's backward (index_put_ with accumulate) sums
+        # the many rows of one pair in thread order, so two runs with one seed drifted apart.
+        return torch.cat([self.latents.index_select(0, pairs),
+                          self.latents.index_select(0, pairs + 1)], dim=-1)
 
     def _inputs(self, x: Tensor, s: Tensor, code: Tensor) -> Tensor:
         s = torch.as_tensor(s, dtype=x.dtype).reshape(-1, 1).expand(len(x), 1)

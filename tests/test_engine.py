@@ -169,6 +169,23 @@ def test_cancel_checkpoint_and_resume():
                                frame_at(full.model, 0.5, "points").vertices, atol=1e-4)
 
 
+def test_one_seed_trains_the_same_weights_on_several_threads():
+    """``options.seed`` reproduces a model bit for bit. The suite runs one thread per worker,
+    where sums in thread order cannot show, so this test asks for two."""
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    a, b = Keyframe(m.vertices, m.faces), Keyframe(m.vertices * [1.2, 0.9, 1.0], m.faces)
+    seq = Sequence([a, b], correspondences=[same_order_correspondence(a, b)])
+    cfg = TrainConfig(**{**FAST, "steps": 30})
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        runs = [train(seq, cfg).model.net.state_dict() for _ in range(2)]
+    finally:
+        torch.set_num_threads(threads)
+    for name, value in runs[0].items():
+        assert torch.equal(value, runs[1][name]), name
+
+
 def test_a_landed_fine_tune_serves_the_landing_it_was_fitted_to():
     """The fine-tune holds φ to the paths landing serves; measured once V froze, that landing
     is the one the model keeps, the same as measuring it again on the final model."""
