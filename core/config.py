@@ -92,8 +92,10 @@ class TrainConfig:
     flow_level_ramp: bool = False
     # In the fine-tune phase (V frozen), hold φ to the carried samples as landing serves them,
     # Φ(x, s) + s·R(x), instead of to the flow alone, which misses keyframe k+1 by the
-    # residual R: the implicit mesh then follows the paths the advected mesh takes.
-    landed_finetune: bool = False
+    # residual R: the implicit mesh then follows the paths the advected mesh takes. Closer
+    # on every set measured, the pair's area a little less steady (docs/method.md,
+    # *Schedule*). False: the flow alone, the paper's form.
+    landed_finetune: bool = True
     symmetric_matching: bool = True  # also match targets carried back to s = 0
     # Progress points at which pairs with estimated matches and a bare cloud get coverage
     # matches for what those leave uncovered, through the flow so far (``core.coverage``).
