@@ -103,7 +103,9 @@ def main(argv: list[str] | None = None) -> None:
                 seen.setdefault(name, []).append(clock[-1] - clock[-2])
             batch = draw_batch(data.pairs, cfg, data.box_lo, data.box_hi, trainer.gen)
             lap("drawing the batch")
-            terms = step_losses(net, batch, cfg, coupling, phase != "finetune")
+            train_velocity = phase != "finetune"
+            terms = step_losses(net, batch, cfg, coupling, train_velocity,
+                                landed=trainer.landed_paths(batch, train_velocity))
             loss = total_loss(terms, cfg, coupling)
             lap("loss terms (forward, with the fields' derivatives)")
             trainer.opt_phi.zero_grad(set_to_none=True)

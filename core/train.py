@@ -31,8 +31,8 @@ from .keyframes import Keyframe, Normalisation, Sequence
 from .landing import PairLanding
 from .model import FourDeformNet, ShapeModel, Timeline
 from .normals import oriented_normals
-from .objective import (Rows, carry, carry_levels, draw_batch, flowing_rows, step_losses,
-                        total_loss)
+from .objective import (Batch, Rows, carry, carry_levels, draw_batch, flowing_rows,
+                        step_losses, total_loss)
 from .runtime import configure_torch
 from .sampling import CarriedSurface, PairData, pair_data, surface_pool
 
@@ -198,11 +198,8 @@ class Trainer:
             self.update_carried()
         batch = draw_batch(self._pairs_for_step(), self.cfg, self.data.box_lo,
                            self.data.box_hi, self.gen)
-        landed = None
-        if not train_velocity and self.cfg.landed_finetune:
-            landed = landed_offsets(flowing_rows(batch), self._frozen_landing())
         terms = step_losses(self.net, batch, self.cfg, coupling, train_velocity,
-                            self.durations, landed)
+                            self.durations, self.landed_paths(batch, train_velocity))
         loss = total_loss(terms, self.cfg, coupling)
         self.opt_phi.zero_grad(set_to_none=True)
         self.opt_v.zero_grad(set_to_none=True)
@@ -290,6 +287,13 @@ class Trainer:
                 last_ckpt = self.elapsed
         return TrainResult(self.model(), self.step, self.elapsed, history, self.data.matches)
 
+    def landed_paths(self, batch: Batch, train_velocity: bool) -> Tensor | None:
+        """The landing residual of each row the flow carries in ``batch``, where the step holds
+        φ to the landed paths (the fine-tune, with ``landed_finetune``); else None."""
+        if train_velocity or not self.cfg.landed_finetune:
+            return None
+        return landed_offsets(flowing_rows(batch), self._frozen_landing())
+
     def _bare_model(self) -> ShapeModel:
         d = self.data
         unmatched = [m.pair for m in d.matches if m.count == 0]
@@ -341,6 +345,7 @@ class Trainer:
         self.elapsed = float(state["elapsed"])
         # Absent from checkpoints written before coverage matches: none made yet.
         self.coverage_done = int(state.get("coverage_done", 0))
+        self.landing = None  # measured on the V of before: measured again when needed
         for pair, (src, tgt) in zip(self.data.pairs, state.get("cover", [])):
             pair.cover_source, pair.cover_target = src, tgt
         for pair, levels in zip(self.data.pairs, state.get("carried", [])):

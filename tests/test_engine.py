@@ -196,12 +196,15 @@ def test_a_landed_fine_tune_serves_the_landing_it_was_fitted_to():
     cfg = TrainConfig(**{**FAST, "steps": 60, "finetune_fraction": 0.3,
                          "landed_finetune": True})
     trainer = Trainer(prepare(Sequence([a, b], correspondences=[matches]), cfg), cfg)
+    fresh = trainer.checkpoint()
     result = trainer.run()
     assert trainer.landing is not None and 0 in trainer.landing  # measured in the fine-tune
     again = fit_landing(result.model, trainer.data.pairs)[0]
     np.testing.assert_allclose(result.model.landing[0].forward, again.forward, atol=1e-6)
     np.testing.assert_allclose(result.model.landing[0].backward, again.backward, atol=1e-6)
     assert np.abs(again.forward).max() > 1e-4  # a residual to land, not an empty field
+    trainer.restore(fresh)  # another V: the landing measured on this one no longer holds
+    assert trainer.landing is None
 
 
 def test_matching_is_reported_and_can_be_cancelled_before_training():
