@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> None:
             loss.backward()
             lap("backward pass")
             trainer.opt_phi.step()
-            if phase != "finetune":
+            if train_velocity:
                 trainer.opt_v.step()
             lap("optimiser steps")
         rows.append((label, timed(step, args.repeats)))
