@@ -91,7 +91,7 @@ def frame(api: Client, args: argparse.Namespace) -> int:
         write_output(Path(args.output), write_frame(moved, mine.faces, fmt))
         return 0
     data = api.frame_bytes(args.model, args.t, fmt, kind=args.kind, resolution=args.resolution,
-                           largest_only=args.largest_only or None)
+                           components=args.components)
     write_output(Path(args.output), data)
     return 0
 
@@ -114,14 +114,15 @@ def frames(api: Client, args: argparse.Namespace) -> int:
         else args.source_keyframe  # as offline: one keyframe carried through every frame
     write_series(paths, times, lambda t, fmt: api.frame_bytes(
         args.model, t, fmt, kind=args.kind, resolution=args.resolution,
-        largest_only=args.largest_only or None, source_keyframe=k))
+        components=args.components, source_keyframe=k))
     print(f"{len(times)} frames from t={t0:g} to t={t1:g} -> {paths[0]} … {paths[-1]}",
           file=sys.stderr)
     return 0
 
 
 def animate(api: Client, args: argparse.Namespace) -> int:
-    data = api.animation(args.model, args.t0, args.t1, args.fps, args.kind)
+    data = api.animation(args.model, args.t0, args.t1, args.fps, args.kind, args.resolution,
+                         args.components)
     write_output(Path(args.output), data)
     print(f"animation -> {args.output}", file=sys.stderr)
     return 0

@@ -3,6 +3,7 @@
     python -m bench.quality --data ../shared/data/human-13k
         [--scenarios pair,sequence,large,non_isometric,partial,topology,scans]
         [--budget 120 | --steps N] [--fraction 0.1] [--resolution 128]
+        [--components supported|all|largest]
         [--correspondences truth|estimated|both|none] [--pictures bench/out]
         [--weight NAME=VALUE]...  (e.g. distortion=0.2, the weights before 2026-12-17)
         [--flow-level-ramp] [--distance-flow WEIGHT]
@@ -39,7 +40,7 @@ import torch
 import trimesh
 
 from core.cli import parse_weights
-from core.config import TrainConfig
+from core.config import MESH_COMPONENTS, TrainConfig
 from core.advect import advect_normalised
 from core.frames import Frame, deform, frame_at
 from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
@@ -134,9 +135,10 @@ def points_on_mesh(verts: np.ndarray, faces: np.ndarray, gt) -> np.ndarray:
 def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int,
         matches: str = "truth", pictures: Path | None = None,
         weights: dict[str, float] | None = None, steps: int | None = None,
-        fields: list[str] | None = None) -> dict:
+        fields: list[str] | None = None, components: str = "supported") -> dict:
     """``matches``: "truth" (``fraction`` of the true ones), "estimated" or "none";
-    ``steps`` per pair replaces the time budget; ``fields``: ``with_fields`` items."""
+    ``steps`` per pair replaces the time budget; ``fields``: ``with_fields`` items;
+    ``components``: the pieces the implicit mesh keeps (``core.components``)."""
     rng = np.random.default_rng(seed)
     kfs = [Keyframe(v, f) for v, f in zip(sc.keyframes, sc.faces)]
     corr = {"estimated": lambda: [None] * (len(kfs) - 1),
@@ -156,8 +158,13 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
     except InvalidInput as exc:  # an estimate the matcher refused to trust
         return {"scenario": name, "refused": str(exc)}
     train_s = time.perf_counter() - t0
-    model = result.model
+    return {"scenario": name, "train_s": train_s, "steps": result.steps,
+            **score(sc, result.model, resolution, components, pictures, matches)}
 
+
+def score(sc: Scenario, model, resolution: int = 128, components: str = "supported",
+          pictures: Path | None = None, matches: str = "truth") -> dict:
+    """A trained model's figures on ``sc`` (what ``run`` reports besides the training)."""
     rows: dict[str, dict[str, list[float]]] = {}
 
     def add(method: str, key: str, value: float) -> None:
@@ -169,10 +176,11 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
     area_times = sorted(set(eval_times) | set(sc.key_times.tolist())) if eval_times else \
         list(np.linspace(sc.key_times[0], sc.key_times[-1], 6))
     for t in area_times:
-        p = int(np.clip(np.searchsorted(sc.key_times, t, side="right") - 1, 0, len(kfs) - 2))
+        p = int(np.clip(np.searchsorted(sc.key_times, t, side="right") - 1, 0,
+                        len(sc.key_times) - 2))
         a = (t - sc.key_times[p]) / (sc.key_times[p + 1] - sc.key_times[p])
         near = p if a < 0.5 else p + 1
-        imp = frame_at(model, t, "mesh", resolution=resolution)
+        imp = frame_at(model, t, "mesh", resolution=resolution, components=components)
         if t in eval_times or not eval_times:
             split.append(extra_pieces(imp.vertices, imp.faces) > 0)
         if t in eval_times:  # a mesh in one piece has none apart: split it once only then
@@ -212,7 +220,7 @@ def run(sc: Scenario, budget: float, fraction: float, resolution: int, seed: int
             "SAsigma x10": 10 * surface_area_std(vals["area"]),
             "RMSE cm": 100 * float(np.mean(vals["rmse"])) if "rmse" in vals else None,
         }
-    out = {"scenario": name, "train_s": train_s, "steps": result.steps, "methods": summary,
+    out = {"methods": summary,
            "split_frames": f"{sum(split)} of {len(split)}"
                            + (f" ({sum(apart)})" if eval_times else ""), **end}
     if pictures is not None and not model.unmatched_pairs:
@@ -347,6 +355,9 @@ def main(argv: list[str] | None = None) -> None:
                          "without matches (then the source is carried by V alone, which the "
                          "service would refuse to serve)")
     ap.add_argument("--resolution", type=int, default=128)
+    ap.add_argument("--components", choices=MESH_COMPONENTS, default="supported",
+                    help="the pieces of φ's zero set the implicit mesh keeps, as served "
+                         "(default) or all of them")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pictures", type=Path, help="write a PNG per scenario into this folder")
     ap.add_argument("--json", type=Path, help="also write the raw results here")
@@ -375,7 +386,8 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.scenarios.split(","):
         for matches in modes:
             r = run(load(args.data, name), args.budget, args.fraction, args.resolution,
-                    args.seed, matches, args.pictures, weights, args.steps, fields)
+                    args.seed, matches, args.pictures, weights, args.steps, fields,
+                    args.components)
             results.append(r)
             print(table([r]), flush=True)
     print("\n" + table(results))

@@ -121,11 +121,14 @@ class Client:
     # ------------------------------------------------------------------ results
     def frame(self, sequence_id: str, t: float, kind: str | None = None,
               resolution: int | None = None, source_keyframe: int | None = None,
-              as_mesh: bool = False) -> np.ndarray | trimesh.Trimesh:
+              as_mesh: bool = False, components: str | None = None
+              ) -> np.ndarray | trimesh.Trimesh:
         """The shape at t: vertices as a numpy (N, 3) array, or a trimesh mesh
-        (``as_mesh``; points come back as a ``trimesh.PointCloud``)."""
+        (``as_mesh``; points come back as a ``trimesh.PointCloud``). ``components``: which
+        pieces of an implicit mesh to keep (``supported``, the default, ``all``, ``largest``)."""
         data = self.frame_bytes(sequence_id, t, "ply" if as_mesh else "npy", kind=kind,
-                                resolution=resolution, source_keyframe=source_keyframe)
+                                resolution=resolution, source_keyframe=source_keyframe,
+                                components=components)
         if not as_mesh:
             return np.load(io.BytesIO(data), allow_pickle=False)
         return trimesh.load(io.BytesIO(data), file_type="ply", process=False)
@@ -149,9 +152,11 @@ class Client:
         return out.reshape(len(t), -1, 3) if many else out
 
     def animation(self, sequence_id: str, t0: float | None = None, t1: float | None = None,
-                  fps: float = 30.0, kind: str | None = None) -> bytes:
+                  fps: float = 30.0, kind: str | None = None, resolution: int | None = None,
+                  components: str | None = None) -> bytes:
         """The motion from t0 to t1 as one animated glTF binary."""
-        params = {"fps": fps, **_given({"t0": t0, "t1": t1, "kind": kind})}
+        params = {"fps": fps, **_given({"t0": t0, "t1": t1, "kind": kind,
+                                        "resolution": resolution, "components": components})}
         return self._send("GET", f"/sequences/{sequence_id}/animation", params=params).content
 
     def model(self, sequence_id: str) -> bytes:

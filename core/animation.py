@@ -57,13 +57,15 @@ class Animation:
 
 def animate(model: ShapeModel, times: np.ndarray, kind: str | None = None,
             source_keyframe: int | None = None, resolution: int = 96,
-            max_point_steps: int | None = None) -> Animation:
-    """The frames at ``times`` as a GLB (``kind`` as for ``frame_at``; carried kinds move
-    ``source_keyframe``, by default the keyframe nearest to the first time)."""
+            max_point_steps: int | None = None, components: str = "supported") -> Animation:
+    """The frames at ``times`` as a GLB (``kind`` and ``components`` as for ``frame_at``;
+    carried kinds move ``source_keyframe``, by default the keyframe nearest to the first
+    time)."""
     kind = default_kind(model) if kind is None else kind
     if kind == "mesh":
         meshes = [frame_at(model, float(t), "mesh", resolution=resolution,
-                           max_point_steps=max_point_steps) for t in times]
+                           components=components, max_point_steps=max_point_steps)
+                  for t in times]
         return Animation(sequence_glb([(f.vertices, f.faces) for f in meshes], times), kind,
                          times)
     k = model.timeline.nearest_keyframe(float(times[0])) if source_keyframe is None \

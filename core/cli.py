@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from .config import MESH_COMPONENTS
 from .keyframes import (InvalidInput, PairCorrespondence, Sequence, same_order_correspondence,
                         subsample_correspondence)
 
@@ -147,7 +148,7 @@ def cmd_frame(args: argparse.Namespace) -> int:
         faces = kf.faces
     else:
         frame = frame_at(model, args.t, args.kind, resolution=args.resolution,
-                         largest_only=args.largest_only)
+                         components=args.components)
         verts, faces = frame.vertices, frame.faces
         if args.kind is None:
             print(f"kind: {frame.kind}", file=sys.stderr)
@@ -224,7 +225,7 @@ def cmd_frames(args: argparse.Namespace) -> int:
 
     def render(t: float, fmt: str) -> bytes:
         frame = frame_at(model, t, args.kind, resolution=args.resolution,
-                         largest_only=args.largest_only, source_keyframe=k)
+                         components=args.components, source_keyframe=k)
         kinds.append(frame.kind)
         return write_frame(frame.vertices, frame.faces, fmt)
 
@@ -232,6 +233,14 @@ def cmd_frames(args: argparse.Namespace) -> int:
     print(f"{len(times)} frames ({kinds[-1]}) from t={t0:g} to t={t1:g} -> {paths[0]} … "
           f"{paths[-1]}", file=sys.stderr)
     return 0
+
+
+def _components_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--components", choices=MESH_COMPONENTS, default="supported",
+                        help="implicit meshes: the pieces of φ's zero set that the keyframes "
+                             "carried to t lie on (default), all, or the largest only")
+    parser.add_argument("--largest-only", dest="components", action="store_const",
+                        const="largest", help="the same as --components largest")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -273,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default: advected where every pair was trained with matches "
                         "(a cloud keyframe's surface is taken from φ), else the implicit mesh")
     f.add_argument("--resolution", type=int, default=128)
-    f.add_argument("--largest-only", action="store_true")
+    _components_options(f)
     f.add_argument("--points", help="advect your own points/mesh aligned with --keyframe")
     f.add_argument("--keyframe", type=int, default=0)
     f.add_argument("-o", "--output", required=True, help="output file (.ply .obj .glb .npy .json)")
@@ -289,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     fs.add_argument("--source-keyframe", type=int,
                     help="the keyframe carried through every frame (default: nearest to t0)")
     fs.add_argument("--resolution", type=int, default=128, help="implicit meshes only")
-    fs.add_argument("--largest-only", action="store_true")
+    _components_options(fs)
     fs.add_argument("--max-frames", type=int, default=1000)
     fs.add_argument("-o", "--output", required=True,
                     help="file name pattern with {i} (the frame's number) and optionally {t} "
@@ -306,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--source-keyframe", type=int, help="the keyframe carried (default: "
                                                        "nearest to t0)")
     a.add_argument("--resolution", type=int, default=96, help="implicit meshes only")
+    _components_options(a)
     a.add_argument("--max-frames", type=int, default=1000)
     a.add_argument("-o", "--output", required=True, help="output .glb")
     a.set_defaults(func=cmd_animate)
@@ -355,7 +365,8 @@ def cmd_animate(args: argparse.Namespace) -> int:
     t0 = model.timeline.start if args.t0 is None else args.t0
     t1 = model.timeline.end if args.t1 is None else args.t1
     times = frame_times(t0, t1, args.fps, args.max_frames)
-    anim = animate(model, times, args.kind, args.source_keyframe, args.resolution)
+    anim = animate(model, times, args.kind, args.source_keyframe, args.resolution,
+                   components=args.components)
     write_output(Path(args.output), anim.glb)
     print(f"{len(times)} frames ({anim.kind}) from t={t0:g} to t={t1:g} -> {args.output}",
           file=sys.stderr)

@@ -23,6 +23,9 @@ MAX_REGULARISER_WEIGHT = 1e4
 # measured to help there and to cost area steadiness on meshes (docs/method.md, *A steadier
 # path*). A whole sequence gets it when one of its pairs is such a pair.
 CLOUD_ACCELERATION = 10.0
+# Which pieces of φ's zero set an implicit mesh keeps (``core.components``), here so that the
+# command line can offer them without importing torch.
+MESH_COMPONENTS = ("supported", "all", "largest")
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """What a caller asks of a trained sequence: its shape at time t, in one of three kinds.
 
 - ``points``: the points of a keyframe (the nearest one in time by default) carried to t;
-- ``mesh``: the zero level set of φ at t (any topology; every component unless asked);
+- ``mesh``: the zero level set of φ at t (any topology; the pieces the carried keyframes
+  support, ``core.components``);
 - ``advected``: the nearest keyframe's surface, its own connectivity moved by V (constant
   topology: for animation and for high-resolution scans). A point-cloud keyframe's surface
   is φ's zero level set at its time (``keyframe_surface``).
@@ -46,7 +47,7 @@ def kind_for(unmatched: bool) -> str:
 
 
 def keyframe_surface(model: ShapeModel, k: int, resolution: int = 128,
-                     largest_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                     components: str = "supported") -> tuple[np.ndarray, np.ndarray]:
     """Keyframe k as a surface (caller coordinates): its own mesh, or for a point cloud
     φ's zero level set at its time, extracted once per resolution and kept on the model.
 
@@ -57,7 +58,7 @@ def keyframe_surface(model: ShapeModel, k: int, resolution: int = 128,
     kf = model.keyframes[k]
     if kf.is_mesh:
         return kf.vertices, kf.faces
-    key = (k, resolution, largest_only)
+    key = (k, resolution, components)
     # A served model is shared by the API's threads: the bookkeeping is locked, the
     # extraction is not (two threads may at worst both extract the same surface once).
     with _SURFACES_LOCK:
@@ -65,7 +66,7 @@ def keyframe_surface(model: ShapeModel, k: int, resolution: int = 128,
         if surface is not None:
             model.surfaces[key] = surface  # most recently used last
     if surface is None:
-        surface = implicit_mesh(model, float(model.timeline.times[k]), resolution, largest_only)
+        surface = implicit_mesh(model, float(model.timeline.times[k]), resolution, components)
         with _SURFACES_LOCK:
             model.surfaces[key] = surface
             while len(model.surfaces) > MAX_KEPT_SURFACES:  # must not grow unbounded
@@ -84,10 +85,11 @@ class Frame:
 
 
 def frame_at(model: ShapeModel, t: float, kind: str | None = None, resolution: int = 128,
-             largest_only: bool = False, source_keyframe: int | None = None,
+             components: str = "supported", source_keyframe: int | None = None,
              max_point_steps: int | None = None) -> Frame:
-    """The shape at t (``default_kind`` when no kind is named); ``max_point_steps`` bounds
-    the integration (``TooMuchWork``)."""
+    """The shape at t (``default_kind`` when no kind is named); ``components``: which pieces
+    of φ's zero set a mesh keeps (``core.components``); ``max_point_steps`` bounds the
+    integration (``TooMuchWork``)."""
     kind = default_kind(model) if kind is None else kind
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {', '.join(KINDS)}")
@@ -95,13 +97,13 @@ def frame_at(model: ShapeModel, t: float, kind: str | None = None, resolution: i
         raise ValueError("t must be finite")
     extrapolated = model.timeline.is_extrapolated(t)
     if kind == "mesh":
-        verts, faces = implicit_mesh(model, t, resolution, largest_only, max_point_steps)
+        verts, faces = implicit_mesh(model, t, resolution, components, max_point_steps)
         return Frame(t, kind, verts, faces, extrapolated)
     k = model.timeline.nearest_keyframe(t) if source_keyframe is None else source_keyframe
     if not 0 <= k < len(model.keyframes):
         raise ValueError(f"source keyframe must be in 0..{len(model.keyframes) - 1}")
     if kind == "advected":
-        start, faces = keyframe_surface(model, k, resolution, largest_only)
+        start, faces = keyframe_surface(model, k, resolution, components)
     else:
         start, faces = model.keyframes[k].vertices, None
     verts = advect(model, start, float(model.timeline.times[k]), t,

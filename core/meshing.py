@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import trimesh
 from scipy import ndimage
 from scipy.spatial import ConvexHull, QhullError
 from skimage import measure
 
 from .advect import advect_normalised, check_carried
+from .components import keep_components
 from .model import ShapeModel
 
 CHUNK = 131072
@@ -121,9 +121,10 @@ def implicit_mesh_normalised(model: ShapeModel, t: float, resolution: int = 128,
 
 
 def implicit_mesh(model: ShapeModel, t: float, resolution: int = 128,
-                  largest_only: bool = False,
+                  components: str = "supported",
                   max_point_steps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Mesh of the zero level set at caller time t, in caller coordinates.
+    """Mesh of the zero level set at caller time t, in caller coordinates; ``components``
+    says which of its pieces to keep (``core.components``).
 
     Outside the keyframe range φ was never trained, so the mesh at the nearest end is
     extracted and carried on by the velocity field (method of characteristics on its vertices);
@@ -133,18 +134,9 @@ def implicit_mesh(model: ShapeModel, t: float, resolution: int = 128,
     t_mesh = min(max(t, tl.start), tl.end)
     check_carried(model, t_mesh, t)
     verts, faces, _ = implicit_mesh_normalised(model, t_mesh, resolution)
-    if len(faces) and largest_only:
-        verts, faces = largest_component(verts, faces)
+    verts, faces = keep_components(model, t_mesh, verts, faces, components)
     if t != t_mesh and len(verts):
         verts = advect_normalised(model, torch.as_tensor(verts, dtype=torch.float32),
                                   t_mesh, t, max_point_steps=max_point_steps).numpy()
     return model.normalisation.inverse(verts), faces
 
-
-def largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    mesh = trimesh.Trimesh(verts, faces, process=False)
-    parts = mesh.split(only_watertight=False)
-    if len(parts) <= 1:
-        return verts, faces
-    best = max(parts, key=lambda m: m.area)
-    return np.asarray(best.vertices), np.asarray(best.faces, dtype=np.int64)

@@ -166,6 +166,15 @@ def test_frames_inside_and_beyond_the_keyframes(service, trained):
         assert c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "kind": "mesh",
                                                         "resolution": 32},
                      headers={"If-None-Match": cached.headers["etag"]}).status_code == 304
+        # Which pieces a mesh keeps is part of what is cached; the old flag names one choice.
+        largest = [c.get(f"/sequences/{sid}/frame", params={
+            "t": 0.25, "kind": "mesh", "resolution": 32, **q}) for q in (
+            {"components": "largest"}, {"largest_only": "true"})]
+        assert [r.status_code for r in largest] == [200, 200]
+        assert largest[0].headers["etag"] == largest[1].headers["etag"] != mesh.headers["etag"]
+        bad = c.get(f"/sequences/{sid}/frame", params={"t": 0.25, "kind": "mesh",
+                                                       "components": "some"})
+        assert bad.status_code == 422 and "supported" in bad.text
         adv = c.get(f"/sequences/{sid}/frame", params={"t": 0.7, "kind": "advected",
                                                         "format": "json"}).json()
         assert len(adv["faces"]) == 320 and adv["t"] == 0.7

@@ -34,6 +34,8 @@ async def get_animation(
     source_keyframe: Annotated[int | None, Query(
         ge=0, le=10_000, description="the keyframe carried (default: nearest to t0)")] = None,
     resolution: Annotated[int, Query(ge=16, le=512)] = 96,
+    components: Annotated[Literal["supported", "all", "largest"], Query(
+        description="implicit meshes: which pieces to keep, as for frames")] = "supported",
     if_none_match: Annotated[str | None, Header()] = None,
 ) -> Response:
     """Frames from t0 to t1 at ``fps`` in one animated GLB (glTF 2.0 morph targets or nodes)."""
@@ -56,7 +58,7 @@ async def get_animation(
                    len(model.keyframes[k].vertices), settings.max_point_steps)
 
     key = (sequence_id, "animation", model_key[1:], t0, t1, fps, kind, source_keyframe,
-           resolution)
+           resolution, components)
     etag = 'W/"' + hashlib.sha256(repr(key).encode()).hexdigest()[:32] + '"'
     headers = {"ETag": etag, "X-Kind": kind, "X-Frames": str(len(times)),
                "Content-Disposition": f'attachment; filename="{sequence_id}-animation.glb"',
@@ -66,7 +68,7 @@ async def get_animation(
 
     def render() -> bytes:
         return animate(model, times, kind, source_keyframe, resolution,
-                       settings.max_point_steps).glb
+                       settings.max_point_steps, components).glb
     body, cached = await run_in_threadpool(request.app.state.frames.get_or_make, key, render)
     headers["X-Cache"] = "hit" if cached else "miss"
     return Response(body, media_type="model/gltf-binary", headers=headers)

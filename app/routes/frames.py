@@ -111,7 +111,12 @@ async def get_frame(
                     "the implicit mesh (the kind served is in X-Kind)")] = None,
     format: Literal["glb", "ply", "obj", "npy", "json"] = "glb",
     resolution: Annotated[int, Query(ge=16, le=512)] = 128,
-    largest_only: bool = False,
+    components: Annotated[Literal["supported", "all", "largest"], Query(
+        description="implicit meshes: which pieces of φ's zero set to keep; by default those "
+                    "the keyframes carried to t lie on (a piece in empty space is dropped), "
+                    "`all`, or the `largest` only")] = "supported",
+    largest_only: Annotated[bool, Query(deprecated=True,
+                                        description="the same as components=largest")] = False,
     source_keyframe: Annotated[int | None, Query(ge=0, le=10_000)] = None,
     if_none_match: Annotated[str | None, Header()] = None,
 ) -> Response:
@@ -125,7 +130,9 @@ async def get_frame(
     extrapolated = check_t(row, t, settings.extrapolation_window)
     kind = row_default_kind(row) if kind is None else kind
     check_source_keyframe(row, source_keyframe)
-    key = (sequence_id, key_of_model[1:], float(t), kind, format, resolution, largest_only,
+    if largest_only:
+        components = "largest"
+    key = (sequence_id, key_of_model[1:], float(t), kind, format, resolution, components,
            source_keyframe)
     etag = 'W/"' + hashlib.sha256(repr(key).encode()).hexdigest()[:32] + '"'
     headers = {"ETag": etag, "X-Extrapolated": "true" if extrapolated else "false",
@@ -140,7 +147,7 @@ async def get_frame(
         def render() -> bytes:
             model = load_model(request, store, key_of_model)
             frame = frame_at(model, float(t), kind, resolution=resolution,
-                             largest_only=largest_only, source_keyframe=source_keyframe,
+                             components=components, source_keyframe=source_keyframe,
                              max_point_steps=settings.max_point_steps)
             return write_frame(frame.vertices, frame.faces, format,
                                {"t": t, "kind": kind, "extrapolated": extrapolated})
