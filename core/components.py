@@ -76,7 +76,7 @@ def support_points(model: ShapeModel, t: float) -> np.ndarray | None:
     """Points of the keyframes either side of t carried to t (normalised), or None where the
     pair was trained without matches (its flow does not say where the surface went)."""
     tl = model.timeline
-    pair, s = tl.locate(t)
+    pair, _ = tl.locate(t)
     ends = [k for k in (pair, pair + 1) if float(tl.times[k]) == t]
     if ends:  # at a keyframe, its own points are the surface
         return _sample(model, ends[0])
@@ -97,7 +97,7 @@ def _pieces(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarra
     """Each vertex's connected piece, and each piece's area."""
     n = len(verts)
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
-    graph = sparse.coo_matrix((np.ones(len(edges), np.int8), (edges[:, 0], edges[:, 1])),
+    graph = sparse.coo_matrix((np.ones(len(edges), np.int32), (edges[:, 0], edges[:, 1])),
                               shape=(n, n))
     _, labels = connected_components(graph, directed=False)
     tri = verts[faces]
