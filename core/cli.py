@@ -209,7 +209,7 @@ def frame_paths(pattern: str, times: np.ndarray) -> list[Path]:
 def cmd_frames(args: argparse.Namespace) -> int:
     from . import artifact
     from .animation import frame_times
-    from .frames import frame_at
+    from .frames import default_kind, frame_at
     from .io import write_frame
 
     model = artifact.loads(Path(args.model).read_bytes())
@@ -221,16 +221,15 @@ def cmd_frames(args: argparse.Namespace) -> int:
     # vertex order, as an animation's morph targets do.
     k = model.timeline.nearest_keyframe(t0) if args.source_keyframe is None \
         else args.source_keyframe
-    kinds = []
+    kind = default_kind(model) if args.kind is None else args.kind
 
     def render(t: float, fmt: str) -> bytes:
-        frame = frame_at(model, t, args.kind, resolution=args.resolution,
+        frame = frame_at(model, t, kind, resolution=args.resolution,
                          components=args.components, source_keyframe=k)
-        kinds.append(frame.kind)
         return write_frame(frame.vertices, frame.faces, fmt)
 
     write_series(paths, times, render)
-    print(f"{len(times)} frames ({kinds[-1]}) from t={t0:g} to t={t1:g} -> {paths[0]} … "
+    print(f"{len(times)} frames ({kind}) from t={t0:g} to t={t1:g} -> {paths[0]} … "
           f"{paths[-1]}", file=sys.stderr)
     return 0
 
