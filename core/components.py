@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy import sparse
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .advect import advect_normalised
 from .config import MESH_COMPONENTS as COMPONENTS
+from .keyframes import triangle_areas
+from .mesh_operators import face_components
 from .model import ShapeModel
 
 SUPPORT_POINTS = 4000  # per keyframe: enough to cover a body, cheap to carry (≈10 ms)
@@ -95,14 +95,9 @@ def _sample(model: ShapeModel, k: int) -> np.ndarray:
 
 def _pieces(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each vertex's connected piece, and each piece's area."""
-    n = len(verts)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
-    graph = sparse.coo_matrix((np.ones(len(edges), np.int32), (edges[:, 0], edges[:, 1])),
-                              shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
-    tri = verts[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    return labels, np.bincount(labels[faces[:, 0]], weights=area, minlength=labels.max() + 1)
+    labels = face_components(len(verts), faces)
+    return labels, np.bincount(labels[faces[:, 0]], weights=triangle_areas(verts, faces),
+                               minlength=labels.max() + 1)
 
 
 def _subset(verts: np.ndarray, faces: np.ndarray, keep: np.ndarray

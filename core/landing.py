@@ -26,12 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import torch
-from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 from torch import Tensor
 
-from .mesh_operators import laplacian_and_mass, usable_faces
+from .mesh_operators import face_components, laplacian_and_mass, usable_faces
 
 MAX_ANCHORS = 20_000
 MAX_MESH_VERTICES = 50_000   # above: the matches alone as anchors (40k vertices: 4 s, 0.2 GB)
@@ -125,12 +124,8 @@ class SurfaceSpread:
         lap, mass = laplacian_and_mass(self.verts, faces)
         inv_mass = sp.diags(1.0 / np.maximum(mass, 1e-12 * max(mass.max(), 1e-30)))
         self.bilaplacian = (lap.T @ inv_mass @ lap).tocsr()
-        n = len(self.verts)
-        # Components by face edges: a mesh in pieces (body + box) spreads within each piece.
-        edges = sp.coo_matrix((np.ones(3 * len(faces)), (faces.ravel(),
-                                                         np.roll(faces, 1, axis=1).ravel())),
-                              shape=(n, n))
-        self.component = connected_components(edges, directed=False)[1]
+        # A mesh in pieces (body + box) spreads within each piece.
+        self.component = face_components(len(self.verts), faces)
         self.tree = cKDTree(self.verts)
 
     @classmethod
