@@ -2,6 +2,7 @@
 
     python scripts/calibrate_kept_share.py [--pairs 24] [--seed 5] [--spacing 0.01]
                                            [--kinds whole,other figure,cut]
+                                           [--zoomout-step 5]
 
 Two meshes are gated by one test only: the share of points whose matches pass the
 consistency checks (``SpectralOptions.min_kept_share``); pairs with a cloud also have the
@@ -62,6 +63,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--spacing", type=float, default=0.01,
                     help="marching-cubes grid spacing, in standing heights")
+    ap.add_argument("--zoomout-step", type=int, default=SpectralOptions().zoomout_step,
+                    help="eigenfunctions added per ZoomOut step (SpectralOptions.zoomout_step)")
     ap.add_argument("--kinds", default=",".join(KINDS),
                     help=f"pair kinds cycled through, from {', '.join(KINDS)}")
     args = ap.parse_args(argv)
@@ -69,7 +72,8 @@ def main(argv: list[str] | None = None) -> None:
     if unknown := set(kinds) - set(KINDS):
         ap.error(f"unknown kinds: {', '.join(sorted(unknown))}")
     rng = np.random.default_rng(args.seed)
-    options = SpectralOptions(min_kept_share=0.0)  # the gate off, so every map is seen
+    # The gate off, so every map is seen.
+    options = SpectralOptions(min_kept_share=0.0, zoomout_step=args.zoomout_step)
     rows = []
     print("| pair | kind | vertices | kept share | kept right | dense right | handedness "
           "| area distortion | tear |")
