@@ -462,3 +462,61 @@ def test_a_caller_who_asks_for_it_gets_the_refusal_instead():
     given = Sequence(_unmatchable_pair(), correspondences=[None]).validated()
     with pytest.raises(UnreliableMatches, match="could not estimate reliable correspondences"):
         resolve_correspondences(given, refuse_unreliable=True)
+
+
+def test_traded_legs_swap_sides_below_the_hips_only():
+    canonical = np.array([[0.1, 0.0, 0.2], [-0.1, 0.05, 0.44], [0.2, 0.0, 0.46], [-0.3, 0, 0.9]])
+    traded = spectral._legs_traded(canonical)
+    np.testing.assert_array_equal(traded[:, 0], [-0.1, 0.1, 0.2, -0.3])
+    np.testing.assert_array_equal(traded[:, 1:], canonical[:, 1:])
+
+
+def _view(n: int = 600, seed: int = 0) -> Keyframe:
+    """A half sphere with outward normals: one-sided, as a depth view is."""
+    rng = np.random.default_rng(seed)
+    d = rng.standard_normal((n, 3))
+    d[:, 1] = -np.abs(d[:, 1])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return Keyframe(d, None, d.copy())
+
+
+def _map_moving(source: Keyframe, target: Keyframe, shift: int, kept: int,
+                agreement: float = 0.9) -> spectral.SpectralMatch:
+    """A map sending source point i to target point i + shift, keeping its first ``kept``."""
+    n = len(source.vertices)
+    dense = (np.arange(n) + shift) % len(target.vertices)
+    corr = PairCorrespondence(np.arange(kept), dense[:kept], np.ones(kept))
+    return spectral.SpectralMatch(corr, dense, np.arange(n), 1.0, agreement, 0.1)
+
+
+def test_two_views_keep_the_trusted_map_that_moves_the_points_less(monkeypatch):
+    source, target = _view(seed=1), _view(seed=1)  # the same view: the identity moves least
+    asked = []
+
+    def matching(src, tgt, seed, options, trade_legs=False):
+        asked.append(trade_legs)
+        if maps is None:  # a map of whatever it is given
+            return _map_moving(src, tgt, 0, len(src.vertices) // 2)
+        return maps[trade_legs]
+
+    monkeypatch.setattr(spectral, "_match_pair", matching)
+    still, moved = _map_moving(source, target, 0, 300), _map_moving(source, target, 7, 300)
+    for maps, expected in (({False: moved, True: still}, still),    # traded: moves less
+                           ({False: still, True: moved}, still),    # as embedded: moves less
+                           # the traded map moves less but the gate refuses it
+                           ({False: moved, True: _map_moving(source, target, 0, 10)}, moved),
+                           # the gate trusts neither: the map as embedded, refused
+                           ({False: _map_moving(source, target, 7, 300, agreement=0.2),
+                             True: _map_moving(source, target, 0, 300, agreement=0.2)}, None)):
+        asked.clear()
+        got = spectral_match(source, target)
+        assert asked == [False, True]
+        assert got is (expected or maps[False])
+    # Off, or where a keyframe is a closed surface, there is one mapping only.
+    maps = None
+    asked.clear()
+    spectral_match(source, target, options=SpectralOptions(trade_view_legs=False))
+    d = np.random.default_rng(2).standard_normal((600, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    spectral_match(Keyframe(d, None, d.copy()), target)  # a whole against a view
+    assert asked == [False, False]

@@ -43,7 +43,7 @@ from .mixed import as_cloud, on_vertices
 from .orientation import coarse_orientation, local_orientation
 from .rigid import kabsch, rigid_alignment
 from .surface import NEIGHBOURS, Surface, build_surface
-from .views import as_seen, whole_and_view
+from .views import VIEW, as_seen, openness, whole_and_view
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,9 @@ class SpectralOptions:
     # Pairs that are not two meshes are matched again with normals beside the spectral rows
     # of the final ZoomOut, at this weight against rows of unit RMS (0: once only).
     normal_weight: float = 0.3
+    # Two depth views are also matched with the target's embedded legs on each other's side,
+    # and the trusted map that moves the points less is kept (``_legs_either_way``).
+    trade_view_legs: bool = True
 
 
 @dataclass
@@ -99,8 +102,9 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                    options: SpectralOptions = SpectralOptions()) -> SpectralMatch:
     """The dense map and the kept matches of a pair, in the keyframes' own indices.
 
-    A mesh against a cloud is matched as two clouds (``mixed``), and a whole cloud against a
-    single depth view of it on the part the view's camera would see (``views``).
+    A mesh against a cloud is matched as two clouds (``mixed``), a whole cloud against a
+    single depth view of it on the part the view's camera would see (``views``), and two
+    depth views also with the target's legs traded (``_legs_either_way``).
     """
     # A bare cloud's normals are estimated here on all its points, as training estimates them
     # for the SDF fit (``train.prepare``), not on each working size's subsample: callers then
@@ -119,12 +123,58 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
             return _on_rows(_match_pair(source, seen, seed, options),
                             np.arange(len(source.vertices)), rows)
     match = _match_pair(source, target, seed, options)
+    if options.trade_view_legs and not source.is_mesh and \
+            min(openness(source.normals), openness(target.normals)) > VIEW:
+        match = _legs_either_way(source, target, seed, options, match)
     match.two_meshes = source.is_mesh and target.is_mesh
     return match
 
 
+# The reference figure's frame (``figures``): x towards its left, z up, its hips at half its
+# height. Below this height a traded embedding puts each leg where the other one is.
+LEG_HEIGHT = 0.45
+
+
+def _legs_traded(canonical: np.ndarray) -> np.ndarray:
+    traded = canonical.copy()
+    legs = traded[:, 2] < LEG_HEIGHT
+    traded[legs, 0] *= -1.0
+    return traded
+
+
+def _legs_either_way(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
+                     match: SpectralMatch) -> SpectralMatch:
+    """Of ``match`` and the map with the target's embedded legs traded, the one the gate
+    trusts that moves the points less (``match`` when the gate trusts neither).
+
+    Seen from one side, a pair of legs does not say which is which: on the 13k-vertex body's
+    depth scans of keys 0 and 1, where one leg swings a metre ahead of the other, the
+    embedding put key 1's lower legs on the wrong sides (2% of their points right, key 0's
+    100%) and every kept match below the thighs paired one leg with the other; traded, 95.5%
+    of the kept matches are right instead of 76.2%. The map's own measures preferred the
+    wrong one (agreement, area distortion and tear); the mean displacement of the dense map
+    chose right, since two captures a moment apart move less than a swap of limbs would
+    (docs/benchmarks.md, *What limits the depth-scan pair*).
+    """
+    traded = _match_pair(source, target, seed, options, trade_legs=True)
+    return _moving_less([match, traded], source, target, options)
+
+
+def _moving_less(maps: list[SpectralMatch], source: Keyframe, target: Keyframe,
+                 options: SpectralOptions) -> SpectralMatch:
+    """The map the gate trusts whose dense map moves the source's points least on average
+    (the first on a tie); the first map when the gate trusts none."""
+    trusted = [m for m in maps if reliable(m, options)]
+    if not trusted:
+        return maps[0]
+    src = np.asarray(source.vertices, np.float64)
+    tgt = np.asarray(target.vertices, np.float64)
+    return min(trusted, key=lambda m: float(np.mean(np.linalg.norm(
+        src[m.source_rows] - tgt[m.dense], axis=1))))
+
+
 def _match_pair(source: Keyframe, target: Keyframe, seed: int,
-                options: SpectralOptions) -> SpectralMatch:
+                options: SpectralOptions, trade_legs: bool = False) -> SpectralMatch:
     """Match at each working size in ``options.sizes`` and keep the map that tears least (for
     a pair with a cloud, in each candidate frame of the embedding, ``canonical.pair_frames``,
     keeping the frame whose maps keep area better).
@@ -135,6 +185,8 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
     pair (seen on the 13k-vertex body with an earlier first map: 99% right when matched at
     4,000 points, 79% at 6,000, tear shares 0.0013 and 0.0027), so each size is tried, and a
     later one replaces the first only if it tears clearly less.
+
+    ``trade_legs``: the target's embedded legs traded (``_legs_traded``) in every frame.
 
     A pair with a cloud is then matched again, every candidate with normals beside the
     spectral rows of its final ZoomOut (``SpectralOptions.normal_weight``), and that map is
@@ -163,6 +215,8 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
         # clouds of b, seed 1, the wrong map 0.2% right).
         embeddings = [(f.embed(src_pts, seed), f.embed(tgt_pts, seed + 100, target=True))
                       for f in pair_frames(src_pts, tgt_pts, seed)]
+        if trade_legs:
+            embeddings = [(e_src, _legs_traded(e_tgt)) for e_src, e_tgt in embeddings]
     # The start of a map (descriptors, screened first maps, handedness) does not depend on
     # the normals the second mapping adds, so both mappings share it.
     starts: dict[tuple[int, int], _Start] = {}
