@@ -493,13 +493,13 @@ def test_two_views_keep_the_trusted_map_that_moves_the_points_less(monkeypatch):
     source, target = _view(seed=1), _view(seed=1)  # the same view: the identity moves least
     asked = []
 
-    def matching(src, tgt, seed, options, trade_legs=False):
-        asked.append(trade_legs)
+    def mapping(src, tgt, seed, options, trades):
+        asked.extend(trades)
         if maps is None:  # a map of whatever it is given
-            return _map_moving(src, tgt, 0, len(src.vertices) // 2)
-        return maps[trade_legs]
+            return [_map_moving(src, tgt, 0, len(src.vertices) // 2) for _ in trades]
+        return [maps[trade] for trade in trades]
 
-    monkeypatch.setattr(spectral, "_match_pair", matching)
+    monkeypatch.setattr(spectral, "_maps", mapping)
     still, moved = _map_moving(source, target, 0, 300), _map_moving(source, target, 7, 300)
     for maps, expected in (({False: moved, True: still}, still),    # traded: moves less
                            ({False: still, True: moved}, still),    # as embedded: moves less

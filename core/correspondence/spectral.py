@@ -122,10 +122,11 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                                 np.arange(len(target.vertices)))
             return _on_rows(_match_pair(source, seen, seed, options),
                             np.arange(len(source.vertices)), rows)
-    match = _match_pair(source, target, seed, options)
     if options.trade_view_legs and not source.is_mesh and \
             min(openness(source.normals), openness(target.normals)) > VIEW:
-        match = _legs_either_way(source, target, seed, options, match)
+        match = _legs_either_way(source, target, seed, options)
+    else:
+        match = _match_pair(source, target, seed, options)
     match.two_meshes = source.is_mesh and target.is_mesh
     return match
 
@@ -142,10 +143,10 @@ def _legs_traded(canonical: np.ndarray) -> np.ndarray:
     return traded
 
 
-def _legs_either_way(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
-                     match: SpectralMatch) -> SpectralMatch:
-    """Of ``match`` and the map with the target's embedded legs traded, the one the gate
-    trusts that moves the points less (``match`` when the gate trusts neither).
+def _legs_either_way(source: Keyframe, target: Keyframe, seed: int,
+                     options: SpectralOptions) -> SpectralMatch:
+    """Of the map with the target's legs as embedded and the one with them traded, the one
+    the gate trusts that moves the points less (the first when the gate trusts neither).
 
     Seen from one side, a pair of legs does not say which is which: on the 13k-vertex body's
     depth scans of keys 0 and 1, where one leg swings a metre ahead of the other, the
@@ -156,8 +157,8 @@ def _legs_either_way(source: Keyframe, target: Keyframe, seed: int, options: Spe
     chose right, since two captures a moment apart move less than a swap of limbs would
     (docs/benchmarks.md, *What limits the depth-scan pair*).
     """
-    traded = _match_pair(source, target, seed, options, trade_legs=True)
-    return _moving_less([match, traded], source, target, options)
+    return _moving_less(_maps(source, target, seed, options, (False, True)), source, target,
+                        options)
 
 
 def _moving_less(maps: list[SpectralMatch], source: Keyframe, target: Keyframe,
@@ -174,7 +175,7 @@ def _moving_less(maps: list[SpectralMatch], source: Keyframe, target: Keyframe,
 
 
 def _match_pair(source: Keyframe, target: Keyframe, seed: int,
-                options: SpectralOptions, trade_legs: bool = False) -> SpectralMatch:
+                options: SpectralOptions) -> SpectralMatch:
     """Match at each working size in ``options.sizes`` and keep the map that tears least (for
     a pair with a cloud, in each candidate frame of the embedding, ``canonical.pair_frames``,
     keeping the frame whose maps keep area better).
@@ -186,14 +187,20 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
     4,000 points, 79% at 6,000, tear shares 0.0013 and 0.0027), so each size is tried, and a
     later one replaces the first only if it tears clearly less.
 
-    ``trade_legs``: the target's embedded legs traded (``_legs_traded``) in every frame.
-
     A pair with a cloud is then matched again, every candidate with normals beside the
     spectral rows of its final ZoomOut (``SpectralOptions.normal_weight``), and that map is
     the one returned; the first mapping, which only gives the turn of those normals, is made
     at the smallest working size alone (0.56–0.88× the time, the kept matches as precise
     within a reseed's spread: docs/benchmarks.md).
     """
+    return _maps(source, target, seed, options, (False,))[0]
+
+
+def _maps(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
+          trades: tuple[bool, ...]) -> list[SpectralMatch]:
+    """``_match_pair``'s map once per entry of ``trades``: with the target's embedded legs as
+    they are (False) or traded (True, ``_legs_traded``), the bases, rigid alignments and
+    embeddings shared."""
     n = max(len(source.vertices), len(target.vertices))
     sizes = list(dict.fromkeys(min(size, n) for size in options.sizes))
     # Tears are counted on the input points, the same for every working size.
@@ -215,8 +222,16 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
         # clouds of b, seed 1, the wrong map 0.2% right).
         embeddings = [(f.embed(src_pts, seed), f.embed(tgt_pts, seed + 100, target=True))
                       for f in pair_frames(src_pts, tgt_pts, seed)]
-        if trade_legs:
-            embeddings = [(e_src, _legs_traded(e_tgt)) for e_src, e_tgt in embeddings]
+    return [_mapped(prepared, options, sizes, src_pts, tgt_pts, neighbours, diameter,
+                    [(e_src, _legs_traded(e_tgt)) for e_src, e_tgt in embeddings]
+                    if trade and embeddings[0] is not None else embeddings)
+            for trade in trades]
+
+
+def _mapped(prepared: dict[int, _Prepared], options: SpectralOptions, sizes: list[int],
+            src_pts: np.ndarray, tgt_pts: np.ndarray, neighbours: np.ndarray, diameter: float,
+            embeddings: list) -> SpectralMatch:
+    """``_match_pair``'s map from its prepared working sizes and candidate frames."""
     # The start of a map (descriptors, screened first maps, handedness) does not depend on
     # the normals the second mapping adds, so both mappings share it.
     starts: dict[tuple[int, int], _Start] = {}
