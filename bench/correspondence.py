@@ -85,7 +85,8 @@ def _sample(mesh: trimesh.Trimesh, n: int, seed: int) -> tuple[np.ndarray, np.nd
     return np.asarray(pts), _nearest_corner(np.asarray(mesh.faces), fid, bary)
 
 
-SCANS = {"a01": ("key_00", "key_01"), "a04": ("key_00", "key_04"), "e": ("e_src", "e_tgt")}
+SCANS = {"a01": ("key_00", "key_01"), "a04": ("key_00", "key_04"), "a12": ("key_01", "key_02"),
+         "a23": ("key_02", "key_03"), "a34": ("key_03", "key_04"), "e": ("e_src", "e_tgt")}
 KINDS = ("mesh", "pc", "scan", "mesh-pc", "mesh-scan", "pc-scan")  # X-Y: X against Y
 
 
