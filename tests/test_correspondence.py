@@ -520,3 +520,43 @@ def test_two_views_keep_the_trusted_map_that_moves_the_points_less(monkeypatch):
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     spectral_match(Keyframe(d, None, d.copy()), target)  # a whole against a view
     assert asked == [False, False]
+
+
+def _sphere_cloud(n: int = 600, seed: int = 0) -> Keyframe:
+    d = np.random.default_rng(seed).standard_normal((n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return Keyframe(d, None, d.copy())
+
+
+def test_two_whole_clouds_take_the_traded_legs_only_where_they_keep_area_and_tear_less(
+        monkeypatch):
+    source, target = _sphere_cloud(seed=3), _sphere_cloud(seed=4)
+    asked = []
+
+    def mapping(src, tgt, seed, options, trades):
+        asked.extend(trades)
+        return [maps[trade] for trade in trades]
+
+    def a_map(distortion: float, tear: float, kept: int = 300) -> spectral.SpectralMatch:
+        return replace(_map_moving(source, target, 0, kept), area_distortion=distortion,
+                       tear=tear)
+
+    monkeypatch.setattr(spectral, "_maps", mapping)
+    embedded = a_map(0.4, 0.003)
+    for traded, expected in ((a_map(0.3, 0.002), "traded"),        # better on both
+                             (a_map(0.3, 0.004), "embedded"),      # keeps area, tears more
+                             (a_map(0.5, 0.002), "embedded"),      # tears less, keeps area worse
+                             (a_map(0.3, 0.002, kept=10), "embedded")):  # refused by the gate
+        maps = {False: embedded, True: traded}
+        asked.clear()
+        got = spectral_match(source, target)
+        assert asked == [False, True]
+        assert got is (traded if expected == "traded" else embedded)
+    # The map as embedded refused: the traded one does not rescue the pair.
+    maps = {False: a_map(0.4, 0.003, kept=10), True: a_map(0.3, 0.002)}
+    assert spectral_match(source, target) is maps[False]
+    asked.clear()
+    maps = {False: embedded}
+    assert spectral_match(source, target, options=SpectralOptions(trade_whole_legs=False)) \
+        is embedded
+    assert asked == [False]

@@ -22,11 +22,14 @@ nearest-neighbour map into a smooth one. Such a pair is also refused when its ma
 embedding's own map disagree on most points (``min_agreement``): the embedding was then
 wrong about the pair (a turn or a shape it does not know), and the map built on it too.
 A mesh against a cloud is matched as two clouds (``mixed``), and a whole surface against a
-single depth view on the part of it the view's camera would see (``views``).
+single depth view on the part of it the view's camera would see (``views``). Two clouds are
+also matched with the target's embedded legs on each other's side, since the embedding can
+put them there (``_legs_either_way`` for two depth views, ``_legs_checked`` for two wholes).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +83,9 @@ class SpectralOptions:
     # Two depth views are also matched with the target's embedded legs on each other's side,
     # and the trusted map that moves the points less is kept (``_legs_either_way``).
     trade_view_legs: bool = True
+    # Two whole clouds too, the traded map kept only where it keeps area better and tears
+    # less (``_legs_checked``); it costs a second map.
+    trade_whole_legs: bool = True
 
 
 @dataclass
@@ -104,7 +110,8 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
 
     A mesh against a cloud is matched as two clouds (``mixed``), a whole cloud against a
     single depth view of it on the part the view's camera would see (``views``), and two
-    depth views also with the target's legs traded (``_legs_either_way``).
+    clouds also with the target's legs traded (``_legs_either_way`` for two depth views,
+    ``_legs_checked`` for two whole ones).
     """
     # A bare cloud's normals are estimated here on all its points, as training estimates them
     # for the SDF fit (``train.prepare``), not on each working size's subsample: callers then
@@ -122,9 +129,12 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                                 np.arange(len(target.vertices)))
             return _on_rows(_match_pair(source, seen, seed, options),
                             np.arange(len(source.vertices)), rows)
-    if options.trade_view_legs and not source.is_mesh and \
-            min(openness(source.normals), openness(target.normals)) > VIEW:
+    views = not source.is_mesh and \
+        min(openness(source.normals), openness(target.normals)) > VIEW
+    if views and options.trade_view_legs:
         match = _legs_either_way(source, target, seed, options)
+    elif not views and not source.is_mesh and options.trade_whole_legs:
+        match = _legs_checked(source, target, seed, options)
     else:
         match = _match_pair(source, target, seed, options)
     match.two_meshes = source.is_mesh and target.is_mesh
@@ -157,8 +167,34 @@ def _legs_either_way(source: Keyframe, target: Keyframe, seed: int,
     chose right, since two captures a moment apart move less than a swap of limbs would
     (docs/benchmarks.md, *What limits the depth-scan pair*).
     """
-    return _moving_less(_maps(source, target, seed, options, (False, True)), source, target,
-                        options)
+    maps = list(_maps(source, target, seed, options, (False, True)))
+    return _moving_less(maps, source, target, options)
+
+
+def _legs_checked(source: Keyframe, target: Keyframe, seed: int,
+                  options: SpectralOptions) -> SpectralMatch:
+    """The map with the target's legs as embedded, unless the gate trusts it and the map with
+    them traded, and the traded one both keeps area better and tears less.
+
+    A whole body is not safe from the embedding's side of the legs either: on the 13k-vertex
+    body's clouds of keys 1 and 2 it put key 2's lower legs on each other's side, and the map,
+    which follows the embedding, paired every kept match below the knees with the other leg
+    (77.5% of the kept matches right; traded, 98.7%). Unlike two depth views, two whole
+    surfaces keep their area under a right map, and a leg swapped at the knee tears there:
+    on the body's other six whole-cloud pairs the traded map was the wrong one and tore more,
+    on five of them it also kept area worse, and on 12 procedural pairs it was worse on both
+    (docs/benchmarks.md, *The legs of two whole clouds*). The mean displacement, which chooses
+    for two views, preferred the wrong map on three of the body's seven.
+    """
+    maps = iter(_maps(source, target, seed, options, (False, True)))
+    as_is = next(maps)
+    if not reliable(as_is, options):
+        return as_is  # refused whatever the traded map gives: not mapped
+    traded = next(maps)
+    if reliable(traded, options) and traded.area_distortion < as_is.area_distortion and \
+            traded.tear < as_is.tear:
+        return traded
+    return as_is
 
 
 def _moving_less(maps: list[SpectralMatch], source: Keyframe, target: Keyframe,
@@ -193,14 +229,14 @@ def _match_pair(source: Keyframe, target: Keyframe, seed: int,
     at the smallest working size alone (0.56–0.88× the time, the kept matches as precise
     within a reseed's spread: docs/benchmarks.md).
     """
-    return _maps(source, target, seed, options, (False,))[0]
+    return next(iter(_maps(source, target, seed, options, (False,))))
 
 
 def _maps(source: Keyframe, target: Keyframe, seed: int, options: SpectralOptions,
-          trades: tuple[bool, ...]) -> list[SpectralMatch]:
+          trades: tuple[bool, ...]) -> Iterator[SpectralMatch]:
     """``_match_pair``'s map once per entry of ``trades``: with the target's embedded legs as
     they are (False) or traded (True, ``_legs_traded``), the bases, rigid alignments and
-    embeddings shared."""
+    embeddings shared; each map is made only when it is asked for."""
     n = max(len(source.vertices), len(target.vertices))
     sizes = list(dict.fromkeys(min(size, n) for size in options.sizes))
     # Tears are counted on the input points, the same for every working size.
@@ -222,10 +258,10 @@ def _maps(source: Keyframe, target: Keyframe, seed: int, options: SpectralOption
         # clouds of b, seed 1, the wrong map 0.2% right).
         embeddings = [(f.embed(src_pts, seed), f.embed(tgt_pts, seed + 100, target=True))
                       for f in pair_frames(src_pts, tgt_pts, seed)]
-    return [_mapped(prepared, options, sizes, src_pts, tgt_pts, neighbours, diameter,
-                    [(e_src, _legs_traded(e_tgt)) for e_src, e_tgt in embeddings]
-                    if trade and embeddings[0] is not None else embeddings)
-            for trade in trades]
+    for trade in trades:
+        yield _mapped(prepared, options, sizes, src_pts, tgt_pts, neighbours, diameter,
+                      [(e_src, _legs_traded(e_tgt)) for e_src, e_tgt in embeddings]
+                      if trade and embeddings[0] is not None else embeddings)
 
 
 def _mapped(prepared: dict[int, _Prepared], options: SpectralOptions, sizes: list[int],
