@@ -533,9 +533,10 @@ def test_two_whole_clouds_take_the_traded_legs_only_where_they_keep_area_and_tea
     source, target = _sphere_cloud(seed=3), _sphere_cloud(seed=4)
     asked = []
 
-    def mapping(src, tgt, seed, options, trades):
-        asked.extend(trades)
-        return [maps[trade] for trade in trades]
+    def mapping(src, tgt, seed, options, trades):  # lazy, as ``_maps`` is
+        for trade in trades:
+            asked.append(trade)
+            yield maps[trade]
 
     def a_map(distortion: float, tear: float, kept: int = 300) -> spectral.SpectralMatch:
         return replace(_map_moving(source, target, 0, kept), area_distortion=distortion,
@@ -552,9 +553,11 @@ def test_two_whole_clouds_take_the_traded_legs_only_where_they_keep_area_and_tea
         got = spectral_match(source, target)
         assert asked == [False, True]
         assert got is (traded if expected == "traded" else embedded)
-    # The map as embedded refused: the traded one does not rescue the pair.
+    # The map as embedded refused: the traded one could not rescue the pair, so is not made.
     maps = {False: a_map(0.4, 0.003, kept=10), True: a_map(0.3, 0.002)}
+    asked.clear()
     assert spectral_match(source, target) is maps[False]
+    assert asked == [False]
     asked.clear()
     maps = {False: embedded}
     assert spectral_match(source, target, options=SpectralOptions(trade_whole_legs=False)) \

@@ -182,8 +182,8 @@ def _legs_checked(source: Keyframe, target: Keyframe, seed: int,
     (77.5% of the kept matches right; traded, 98.7%). Unlike two depth views, two whole
     surfaces keep their area under a right map, and a leg swapped at the knee tears there:
     on the body's other six whole-cloud pairs the traded map was the wrong one and tore more,
-    on five of them it also kept area worse, and on 12 procedural pairs it was worse on both
-    (docs/benchmarks.md, *The legs of two whole clouds*). The mean displacement, which chooses
+    on five of them it also kept area worse, and on 24 procedural pairs it was worse on both
+    wherever both were trusted (docs/benchmarks.md, *The legs of two whole clouds*). The mean displacement, which chooses
     for two views, preferred the wrong map on three of the body's seven.
     """
     maps = iter(_maps(source, target, seed, options, (False, True)))
