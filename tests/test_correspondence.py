@@ -563,3 +563,8 @@ def test_two_whole_clouds_take_the_traded_legs_only_where_they_keep_area_and_tea
     assert spectral_match(source, target, options=SpectralOptions(trade_whole_legs=False)) \
         is embedded
     assert asked == [False]
+    # A cut cloud is not whole (its mean normal 0.2 long, neither closed nor a view): once.
+    cut = target.vertices[target.vertices[:, 2] > -0.6]
+    asked.clear()
+    spectral_match(source, Keyframe(cut, None, cut.copy()))
+    assert asked == [False]

@@ -46,7 +46,7 @@ from .mixed import as_cloud, on_vertices
 from .orientation import coarse_orientation, local_orientation
 from .rigid import kabsch, rigid_alignment
 from .surface import NEIGHBOURS, Surface, build_surface
-from .views import VIEW, as_seen, openness, whole_and_view
+from .views import CLOSED, VIEW, as_seen, openness, whole_and_view
 
 
 @dataclass(frozen=True)
@@ -83,8 +83,8 @@ class SpectralOptions:
     # Two depth views are also matched with the target's embedded legs on each other's side,
     # and the trusted map that moves the points less is kept (``_legs_either_way``).
     trade_view_legs: bool = True
-    # Two whole clouds too, the traded map kept only where it keeps area better and tears
-    # less (``_legs_checked``); it costs a second map.
+    # So are two closed clouds (each mean normal under ``views.CLOSED``), the traded map kept
+    # only where it keeps area better and tears less (``_legs_checked``); a second map.
     trade_whole_legs: bool = True
 
 
@@ -111,7 +111,7 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     A mesh against a cloud is matched as two clouds (``mixed``), a whole cloud against a
     single depth view of it on the part the view's camera would see (``views``), and two
     clouds also with the target's legs traded (``_legs_either_way`` for two depth views,
-    ``_legs_checked`` for two whole ones).
+    ``_legs_checked`` for two closed, whole ones; a cut cloud is not traded).
     """
     # A bare cloud's normals are estimated here on all its points, as training estimates them
     # for the SDF fit (``train.prepare``), not on each working size's subsample: callers then
@@ -129,13 +129,15 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                                 np.arange(len(target.vertices)))
             return _on_rows(_match_pair(source, seen, seed, options),
                             np.arange(len(source.vertices)), rows)
-    views = not source.is_mesh and \
-        min(openness(source.normals), openness(target.normals)) > VIEW
-    if views and options.trade_view_legs:
-        match = _legs_either_way(source, target, seed, options)
-    elif not views and not source.is_mesh and options.trade_whole_legs:
-        match = _legs_checked(source, target, seed, options)
-    else:
+    match = None
+    if not source.is_mesh:
+        # How one-sided each cloud is: two views, two closed surfaces, or neither (a cut).
+        sides = (openness(source.normals), openness(target.normals))
+        if min(sides) > VIEW and options.trade_view_legs:
+            match = _legs_either_way(source, target, seed, options)
+        elif max(sides) < CLOSED and options.trade_whole_legs:
+            match = _legs_checked(source, target, seed, options)
+    if match is None:
         match = _match_pair(source, target, seed, options)
     match.two_meshes = source.is_mesh and target.is_mesh
     return match
@@ -178,13 +180,14 @@ def _legs_checked(source: Keyframe, target: Keyframe, seed: int,
 
     A whole body is not safe from the embedding's side of the legs either: on the 13k-vertex
     body's clouds of keys 1 and 2 it put key 2's lower legs on each other's side, and the map,
-    which follows the embedding, paired every kept match below the knees with the other leg
-    (77.5% of the kept matches right; traded, 98.7%). Unlike two depth views, two whole
-    surfaces keep their area under a right map, and a leg swapped at the knee tears there:
-    on the body's other six whole-cloud pairs the traded map was the wrong one and tore more,
-    on five of them it also kept area worse, and on 24 procedural pairs it was worse on both
-    wherever both were trusted (docs/benchmarks.md, *The legs of two whole clouds*). The mean displacement, which chooses
-    for two views, preferred the wrong map on three of the body's seven.
+    which follows the embedding, paired nearly every kept match below the knees with the other
+    leg (77.5% of the kept matches right; traded, 98.7%). Unlike two depth views, two whole
+    surfaces keep their area under a right map, and a leg swapped at the knee tears there. Of
+    the body's seven other whole-cloud pairs, on the six where the gate trusted a map the
+    traded one was wrong and tore more, on five of them it also kept area worse (c: both
+    refused), and on 24 procedural pairs it was worse on both wherever both were trusted
+    (docs/benchmarks.md, *The legs of two whole clouds*). The mean displacement, which
+    chooses for two views, preferred the wrong map on three of the seven trusted pairs.
     """
     maps = iter(_maps(source, target, seed, options, (False, True)))
     as_is = next(maps)
