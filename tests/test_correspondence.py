@@ -528,8 +528,7 @@ def _sphere_cloud(n: int = 600, seed: int = 0) -> Keyframe:
     return Keyframe(d, None, d.copy())
 
 
-def test_two_whole_clouds_take_the_traded_legs_only_where_they_keep_area_and_tear_less(
-        monkeypatch):
+def test_two_whole_clouds_take_the_traded_legs_only_where_they_tear_less(monkeypatch):
     source, target = _sphere_cloud(seed=3), _sphere_cloud(seed=4)
     asked = []
 
@@ -544,9 +543,10 @@ def test_two_whole_clouds_take_the_traded_legs_only_where_they_keep_area_and_tea
 
     monkeypatch.setattr(spectral, "_maps", mapping)
     embedded = a_map(0.4, 0.003)
-    for traded, expected in ((a_map(0.3, 0.002), "traded"),        # better on both
+    for traded, expected in ((a_map(0.3, 0.002), "traded"),        # tears less
+                             (a_map(0.5, 0.002), "traded"),        # keeps area worse: no matter
                              (a_map(0.3, 0.004), "embedded"),      # keeps area, tears more
-                             (a_map(0.5, 0.002), "embedded"),      # tears less, keeps area worse
+                             (a_map(0.3, 0.003), "embedded"),      # tears as much
                              (a_map(0.3, 0.002, kept=10), "embedded")):  # refused by the gate
         maps = {False: embedded, True: traded}
         asked.clear()

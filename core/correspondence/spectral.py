@@ -84,7 +84,7 @@ class SpectralOptions:
     # and the trusted map that moves the points less is kept (``_legs_either_way``).
     trade_view_legs: bool = True
     # So are two closed clouds (each mean normal under ``views.CLOSED``), the traded map kept
-    # only where it keeps area better and tears less (``_legs_checked``); a second map.
+    # only where it tears less (``_legs_checked``); a second map.
     trade_whole_legs: bool = True
 
 
@@ -176,28 +176,26 @@ def _legs_either_way(source: Keyframe, target: Keyframe, seed: int,
 def _legs_checked(source: Keyframe, target: Keyframe, seed: int,
                   options: SpectralOptions) -> SpectralMatch:
     """The map with the target's legs as embedded, unless the gate trusts it and the map with
-    them traded, and the traded one both keeps area better and tears less.
+    them traded, and the traded one tears less.
 
     A whole body is not safe from the embedding's side of the legs either: on the 13k-vertex
     body's clouds of keys 1 and 2 it put key 2's lower legs on each other's side, and the map,
     which follows the embedding, paired nearly every kept match below the knees with the other
-    leg (77.5% of the kept matches right; traded, 98.7%). Unlike two depth views, two whole
-    surfaces keep their area under a right map, and a leg swapped at the knee tears there. Of
-    the body's seven other whole-cloud pairs, on the six where the gate trusted a map the
-    traded one was wrong and tore more, on five of them it also kept area worse (c: both
-    refused), and on 24 procedural pairs it was worse on both wherever both were trusted
-    (docs/benchmarks.md, *The legs of two whole clouds*). The mean displacement, which
-    chooses for two views, preferred the wrong map on three of the seven trusted pairs.
+    leg (77.5% of the kept matches right; traded, 98.7%). A leg swapped below the knee tears
+    the surface there, where a right map keeps neighbours together: on the body's whole-cloud
+    pairs with seeds 0 and 1 (a 1→2 also with seed 2) and on 24 procedural pairs, wherever the
+    gate trusted both maps the one that tore less was the right one, or both were right. Area
+    distortion, which chooses between the embedding's frames, preferred the wrong map on b
+    (seed 0) and on a 1→2 with seed 1; the mean displacement, which chooses for two views, on
+    three of the body's seven trusted pairs (docs/benchmarks.md, *The legs of two whole
+    clouds*).
     """
     maps = iter(_maps(source, target, seed, options, (False, True)))
     as_is = next(maps)
     if not reliable(as_is, options):
         return as_is  # refused whatever the traded map gives: not mapped
     traded = next(maps)
-    if reliable(traded, options) and traded.area_distortion < as_is.area_distortion and \
-            traded.tear < as_is.tear:
-        return traded
-    return as_is
+    return traded if reliable(traded, options) and traded.tear < as_is.tear else as_is
 
 
 def _moving_less(maps: list[SpectralMatch], source: Keyframe, target: Keyframe,
