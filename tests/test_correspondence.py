@@ -480,6 +480,13 @@ def _view(n: int = 600, seed: int = 0) -> Keyframe:
     return Keyframe(d, None, d.copy())
 
 
+def _sphere_cloud(n: int = 600, seed: int = 0) -> Keyframe:
+    """A unit sphere's cloud with outward normals: a closed surface."""
+    d = np.random.default_rng(seed).standard_normal((n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return Keyframe(d, None, d.copy())
+
+
 def _map_moving(source: Keyframe, target: Keyframe, shift: int, kept: int,
                 agreement: float = 0.9) -> spectral.SpectralMatch:
     """A map sending source point i to target point i + shift, keeping its first ``kept``."""
@@ -516,16 +523,8 @@ def test_two_views_keep_the_trusted_map_that_moves_the_points_less(monkeypatch):
     maps = None
     asked.clear()
     spectral_match(source, target, options=SpectralOptions(trade_view_legs=False))
-    d = np.random.default_rng(2).standard_normal((600, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    spectral_match(Keyframe(d, None, d.copy()), target)  # a whole against a view
+    spectral_match(_sphere_cloud(seed=2), target)  # a whole against a view
     assert asked == [False, False]
-
-
-def _sphere_cloud(n: int = 600, seed: int = 0) -> Keyframe:
-    d = np.random.default_rng(seed).standard_normal((n, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return Keyframe(d, None, d.copy())
 
 
 def test_two_whole_clouds_take_the_traded_legs_only_where_they_tear_less(monkeypatch):
