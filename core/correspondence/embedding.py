@@ -37,10 +37,16 @@ class EdgeConv(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(2 * c_in, c_out), nn.LayerNorm(c_out), nn.GELU())
 
     def forward(self, x: Tensor, idx: Tensor) -> Tensor:
+        linear, norm, act = self.mlp
         b, n, c = x.shape
-        nb = torch.gather(x, 1, idx.reshape(b, -1, 1).expand(-1, -1, c)).reshape(b, n, -1, c)
-        xi = x.unsqueeze(2).expand_as(nb)
-        return self.mlp(torch.cat([xi, nb - xi], dim=-1)).amax(dim=2)
+        w_own, w_nb = linear.weight[:, :c], linear.weight[:, c:]
+        # W [x_i, x_j − x_i] + b = (W_own − W_nb) x_i + b + W_nb x_j: two products per point
+        # instead of one per edge, k times fewer (the edge products were a quarter of a pass).
+        own = nn.functional.linear(x, w_own - w_nb, linear.bias)
+        nb = x @ w_nb.T
+        o = nb.shape[-1]
+        nb = torch.gather(nb, 1, idx.reshape(b, -1, 1).expand(-1, -1, o)).reshape(b, n, -1, o)
+        return act(norm(own.unsqueeze(2) + nb)).amax(dim=2)
 
 
 def knn(x: Tensor, k: int) -> Tensor:
