@@ -8,14 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 from scipy.spatial import cKDTree
 
 from core.correspondence import UnreliableMatches, estimate_correspondence, figures
 from core.correspondence.canonical import canonical_match, pair_frames
-from core.correspondence.embedding import WEIGHTS, embed, load_network
+from core.correspondence.embedding import WEIGHTS, EdgeConv, embed, knn, load_network
 from core.correspondence.spectral import SpectralOptions, require_reliable, spectral_match
-from core.correspondence.views import CLOSED, VIEW, openness, seen_from
+from core.correspondence.views import openness, seen_from, surface_kind
 from core.keyframes import Keyframe
 from core.normals import oriented_normals
 
@@ -66,6 +67,19 @@ def test_partial_views_keep_part_of_the_points():
     assert boxed.is_object.sum() == 300
     np.testing.assert_allclose(boxed.canonical[boxed.is_object], np.tile(
         figures.OBJECT_EMBEDDING, (300, 1)))
+
+
+def test_an_edge_convolution_is_its_mlp_on_every_edge_maximised_over_the_neighbours():
+    # The layer applies its linear map per point, not per edge; the sum must be the same.
+    torch.manual_seed(0)
+    conv = EdgeConv(5, 8)
+    x = torch.randn(2, 50, 5)
+    idx = knn(x, 6)
+    nb = x[torch.arange(2)[:, None, None], idx]
+    xi = x.unsqueeze(2).expand_as(nb)
+    direct = conv.mlp(torch.cat([xi, nb - xi], dim=-1)).amax(dim=2)
+    torch.testing.assert_close(conv(x, idx), direct)
+    assert (idx[..., 0] == torch.arange(50)).all()  # each point is its own nearest
 
 
 def test_weights_whose_checksum_does_not_match_are_refused(tmp_path):
@@ -234,7 +248,7 @@ def test_a_whole_cloud_against_a_depth_view_is_matched_on_what_the_camera_saw(vi
     a, b, turn = _whole_and_view(100)
     whole, view = Keyframe(a.points @ turn.T), Keyframe(b.points @ turn.T)
     normals = [oriented_normals(k.vertices) for k in (whole, view)]
-    assert openness(normals[0]) < CLOSED < VIEW < openness(normals[1])
+    assert [surface_kind(n) for n in normals] == ["whole", "view"]
     if view_first:
         match = spectral_match(view, whole)
         require_reliable(match)
@@ -257,6 +271,9 @@ def test_a_camera_far_along_a_sphere_s_view_sees_the_half_facing_it():
     assert 0.4 < seen.mean() < 0.55
     assert (p[seen, 2] > -0.05).all()
     assert openness(p) < 0.05 and openness(p[seen]) > 0.45
+    assert surface_kind(p) == "whole" and surface_kind(p[seen]) == "view"
+    # A sphere cut by a plane near its equator is neither (cap and belly mostly cancel).
+    assert surface_kind(p[p[:, 2] > -0.6]) == "cut"
 
 
 def test_clouds_the_embedding_disagrees_with_are_refused_with_the_reason():

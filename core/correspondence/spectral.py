@@ -46,7 +46,7 @@ from .mixed import as_cloud, on_vertices
 from .orientation import coarse_orientation, local_orientation
 from .rigid import kabsch, rigid_alignment
 from .surface import NEIGHBOURS, Surface, build_surface
-from .views import CLOSED, VIEW, as_seen, openness, whole_and_view
+from .views import as_seen, surface_kind, whole_and_view
 
 
 @dataclass(frozen=True)
@@ -83,8 +83,8 @@ class SpectralOptions:
     # Two depth views are also matched with the target's embedded legs on each other's side,
     # and the trusted map that moves the points less is kept (``_legs_either_way``).
     trade_view_legs: bool = True
-    # So are two closed clouds (each mean normal under ``views.CLOSED``), the traded map kept
-    # only where it tears less (``_legs_checked``); a second map.
+    # So are two whole clouds (``views.surface_kind``), the traded map kept only where it
+    # tears less (``_legs_checked``); a second map.
     trade_whole_legs: bool = True
 
 
@@ -131,11 +131,10 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                             np.arange(len(source.vertices)), rows)
     match = None
     if not source.is_mesh:
-        # How one-sided each cloud is: two views, two closed surfaces, or neither (a cut).
-        sides = (openness(source.normals), openness(target.normals))
-        if min(sides) > VIEW and options.trade_view_legs:
+        kinds = {surface_kind(source.normals), surface_kind(target.normals)}
+        if kinds == {"view"} and options.trade_view_legs:
             match = _legs_either_way(source, target, seed, options)
-        elif max(sides) < CLOSED and options.trade_whole_legs:
+        elif kinds == {"whole"} and options.trade_whole_legs:
             match = _legs_checked(source, target, seed, options)
     if match is None:
         match = _match_pair(source, target, seed, options)

@@ -64,15 +64,18 @@ def seen_from(points: np.ndarray, normals: np.ndarray, camera: np.ndarray) -> np
     return widened(points, hidden_point_removal(points, camera), facing)
 
 
+def surface_kind(normals: np.ndarray) -> str:
+    """What a bare cloud is, by its oriented normals: ``"whole"`` (a closed surface),
+    ``"view"`` (what one camera saw) or ``"cut"`` (neither clearly: a plane cut, a part)."""
+    side = openness(normals)
+    return "whole" if side < CLOSED else "view" if side > VIEW else "cut"
+
+
 def whole_and_view(source: Keyframe, target: Keyframe) -> int | None:
     """Which keyframe (0 source, 1 target) is a whole surface matched against a single view
     of it, or None; both are bare clouds with normals."""
-    a, b = openness(source.normals), openness(target.normals)
-    if a < CLOSED and b > VIEW:
-        return 0
-    if b < CLOSED and a > VIEW:
-        return 1
-    return None
+    kinds = (surface_kind(source.normals), surface_kind(target.normals))
+    return {("whole", "view"): 0, ("view", "whole"): 1}.get(kinds)
 
 
 def as_seen(whole: Keyframe, view: Keyframe) -> tuple[Keyframe, np.ndarray]:
