@@ -80,8 +80,9 @@ class SpectralOptions:
     # Pairs that are not two meshes are matched again with normals beside the spectral rows
     # of the final ZoomOut, at this weight against rows of unit RMS (0: once only).
     normal_weight: float = 0.3
-    # Two depth views are also matched with the target's embedded legs on each other's side,
-    # and the trusted map that moves the points less is kept (``_legs_either_way``).
+    # Two depth views (and a whole's seen part against a view) are also matched with the
+    # target's embedded legs on each other's side, and the trusted map that moves the points
+    # less is kept (``_legs_either_way``).
     trade_view_legs: bool = True
     # So are two whole clouds (``views.surface_kind``), the traded map kept only where it
     # tears less (``_legs_checked``); a second map.
@@ -110,8 +111,9 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
 
     A mesh against a cloud is matched as two clouds (``mixed``), a whole cloud against a
     single depth view of it on the part the view's camera would see (``views``), and two
-    clouds also with the target's legs traded (``_legs_either_way`` for two depth views,
-    ``_legs_checked`` for two closed, whole ones; a cut cloud is not traded).
+    clouds also with the target's legs traded (``_legs_either_way`` for two depth views, so
+    also for a whole's seen part against a view; ``_legs_checked`` for two whole ones; a cut
+    cloud is not traded).
     """
     # A bare cloud's normals are estimated here on all its points, as training estimates them
     # for the SDF fit (``train.prepare``), not on each working size's subsample: callers then
@@ -124,10 +126,13 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
         seen, rows = as_seen(*((source, target) if whole == 0 else (target, source)))
         # Too little seen for a basis of its own: matched whole, as before the cut existed.
         if len(rows) >= 2 * (options.n_eigen + 2):
+            # What the camera saw of the whole against the view: two views, whose legs the
+            # embedding may put on each other's sides as it does a scan pair's.
+            match_views = _legs_either_way if options.trade_view_legs else _match_pair
             if whole == 0:
-                return _on_rows(_match_pair(seen, target, seed, options), rows,
+                return _on_rows(match_views(seen, target, seed, options), rows,
                                 np.arange(len(target.vertices)))
-            return _on_rows(_match_pair(source, seen, seed, options),
+            return _on_rows(match_views(source, seen, seed, options),
                             np.arange(len(source.vertices)), rows)
     match = None
     if not source.is_mesh:
@@ -166,7 +171,10 @@ def _legs_either_way(source: Keyframe, target: Keyframe, seed: int,
     of the kept matches are right instead of 76.2%. The map's own measures preferred the
     wrong one (agreement, area distortion and tear); the mean displacement of the dense map
     chose right, since two captures a moment apart move less than a swap of limbs would
-    (docs/benchmarks.md, *What limits the depth-scan pair*).
+    (docs/benchmarks.md, *What limits the depth-scan pair*). What a view's camera saw of a
+    whole is a view too: the template against the scan of that pair kept 70.0 / 74.5% right
+    (seeds 0 / 1) as embedded, 93.2 / 96.0% chosen so (docs/benchmarks.md, *A whole against a
+    view*).
     """
     maps = list(_maps(source, target, seed, options, (False, True)))
     return _moving_less(maps, source, target, options)
