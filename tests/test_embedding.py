@@ -272,7 +272,7 @@ def test_a_camera_far_along_a_sphere_s_view_sees_the_half_facing_it():
     assert (p[seen, 2] > -0.05).all()
     assert openness(p) < 0.05 and openness(p[seen]) > 0.45
     assert surface_kind(p) == "whole" and surface_kind(p[seen]) == "view"
-    # A sphere cut by a plane near its equator is neither (cap and belly mostly cancel).
+    # A sphere less the cap below a plane is neither: its normals only partly cancel.
     assert surface_kind(p[p[:, 2] > -0.6]) == "cut"
 
 
