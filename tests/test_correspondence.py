@@ -522,14 +522,15 @@ def test_two_views_keep_the_trusted_map_that_moves_the_points_less(monkeypatch):
     # A whole against a view is matched on what the view's camera saw of it: two views too.
     maps = None
     asked.clear()
-    match = spectral_match(_sphere_cloud(seed=2), target)
+    whole = _sphere_cloud(seed=2)
+    match = spectral_match(whole, target)
     assert asked == [False, True]
-    assert len(match.source_rows) < len(_sphere_cloud(seed=2).vertices)  # the seen part only
+    assert len(match.source_rows) < len(whole.vertices)  # the seen part only
     # Off, there is one mapping only, for two views and for a whole against a view.
     asked.clear()
     off = SpectralOptions(trade_view_legs=False)
     spectral_match(source, target, options=off)
-    spectral_match(_sphere_cloud(seed=2), target, options=off)
+    spectral_match(whole, target, options=off)
     assert asked == [False, False]
 
 

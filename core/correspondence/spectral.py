@@ -46,7 +46,7 @@ from .mixed import as_cloud, on_vertices
 from .orientation import coarse_orientation, local_orientation
 from .rigid import kabsch, rigid_alignment
 from .surface import NEIGHBOURS, Surface, build_surface
-from .views import as_seen, surface_kind, whole_and_view
+from .views import as_seen, surface_kind
 
 
 @dataclass(frozen=True)
@@ -121,7 +121,10 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
     source, target = _with_normals(source), _with_normals(target)
     if source.is_mesh != target.is_mesh:
         return _mixed(source, target, seed, options)
-    whole = None if source.is_mesh else whole_and_view(source, target)
+    # What each bare cloud is (``views.surface_kind``): it routes the pair below.
+    kinds = None if source.is_mesh else (surface_kind(source.normals),
+                                         surface_kind(target.normals))
+    whole = {("whole", "view"): 0, ("view", "whole"): 1}.get(kinds)  # the whole one, if any
     if whole is not None:
         seen, rows = as_seen(*((source, target) if whole == 0 else (target, source)))
         # Too little seen for a basis of its own: matched whole, as before the cut existed.
@@ -134,14 +137,11 @@ def spectral_match(source: Keyframe, target: Keyframe, seed: int = 0,
                                 np.arange(len(target.vertices)))
             return _on_rows(match_views(source, seen, seed, options),
                             np.arange(len(source.vertices)), rows)
-    match = None
-    if not source.is_mesh:
-        kinds = {surface_kind(source.normals), surface_kind(target.normals)}
-        if kinds == {"view"} and options.trade_view_legs:
-            match = _legs_either_way(source, target, seed, options)
-        elif kinds == {"whole"} and options.trade_whole_legs:
-            match = _legs_checked(source, target, seed, options)
-    if match is None:
+    if kinds == ("view", "view") and options.trade_view_legs:
+        match = _legs_either_way(source, target, seed, options)
+    elif kinds == ("whole", "whole") and options.trade_whole_legs:
+        match = _legs_checked(source, target, seed, options)
+    else:
         match = _match_pair(source, target, seed, options)
     match.two_meshes = source.is_mesh and target.is_mesh
     return match

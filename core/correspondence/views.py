@@ -71,13 +71,6 @@ def surface_kind(normals: np.ndarray) -> str:
     return "whole" if side < CLOSED else "view" if side > VIEW else "cut"
 
 
-def whole_and_view(source: Keyframe, target: Keyframe) -> int | None:
-    """Which keyframe (0 source, 1 target) is a whole surface matched against a single view
-    of it, or None; both are bare clouds with normals."""
-    kinds = (surface_kind(source.normals), surface_kind(target.normals))
-    return {("whole", "view"): 0, ("view", "whole"): 1}.get(kinds)
-
-
 def as_seen(whole: Keyframe, view: Keyframe) -> tuple[Keyframe, np.ndarray]:
     """The part of ``whole`` that the camera of ``view`` would see, and its rows in whole."""
     p = np.asarray(whole.vertices, np.float64)
