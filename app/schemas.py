@@ -34,6 +34,10 @@ class PairMatchesOut(BaseModel):
                           "consistent anchors (a whole against a part of it, its spectral map "
                           "refused), or rigid alignment (too few points for a basis); none "
                           "for given matches")
+    note: str | None = Field(None, description="advice for the next upload: two meshes left to "
+                                               "estimation that have the same triangles may be "
+                                               "registrations, for which \"same_order\" is "
+                                               "exact")
 
 
 def _utc(moment: datetime | None) -> datetime | None:

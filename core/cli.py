@@ -130,6 +130,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         by = "" if m.method is None else f" by {m.method}"
         print(f"  pair {m.pair}→{m.pair + 1}: {m.count} {m.origin} matches{by}{conf}{why}",
               file=sys.stderr)
+        if m.note is not None:
+            print(f"    note: {m.note}", file=sys.stderr)
     print(f"trained {result.steps} steps in {time.perf_counter() - t0:.1f}s -> {args.output}",
           file=sys.stderr)
     return 0

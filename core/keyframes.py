@@ -174,6 +174,14 @@ def same_order_correspondence(a: Keyframe, b: Keyframe) -> PairCorrespondence:
     return PairCorrespondence(idx, idx.copy())
 
 
+def share_faces(a: Keyframe, b: Keyframe) -> bool:
+    """Whether two meshes have the same vertex count and the same triangles, vertex for vertex:
+    what registrations of one template have (and the sign that their vertex order may be
+    shared; nothing here can tell that the vertices also mean the same points)."""
+    return (a.is_mesh and b.is_mesh and len(a.vertices) == len(b.vertices)
+            and np.array_equal(a.faces, b.faces))
+
+
 def subsample_correspondence(corr: PairCorrespondence, fraction: float,
                              rng: np.random.Generator) -> PairCorrespondence:
     """Keep a random ``fraction`` of the matches (at least one, unless there are none)."""

@@ -8,9 +8,9 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from core.correspondence import (UnreliableMatches, estimate_correspondence, estimate_pair,
-                                 match_summary, resolve_correspondences, rigid_correspondence,
-                                 spectral_match)
+from core.correspondence import (SAME_FACES, UnreliableMatches, estimate_correspondence,
+                                 estimate_pair, match_summary, resolve_correspondences,
+                                 rigid_correspondence, spectral_match)
 from core.correspondence import figures, spectral
 from core.correspondence.functional_map import (area_distortion, map_to_functional,
                                                  nearest_orthogonal, nearest_rows, point_map,
@@ -19,7 +19,8 @@ from core.correspondence.mixed import as_cloud, on_vertices
 from core.correspondence.rigid import rigid_alignment
 from core.correspondence.spectral import SpectralOptions, reliable
 from core.correspondence.surface import Surface, build_surface
-from core.keyframes import InvalidInput, Keyframe, PairCorrespondence, Sequence
+from core.keyframes import (InvalidInput, Keyframe, PairCorrespondence, Sequence,
+                            same_order_correspondence)
 from service_harness import unmatchable_clouds
 
 
@@ -418,11 +419,29 @@ def test_the_match_summary_says_where_each_pair_s_matches_came_from():
     methods = {0: "rigid", 1: "spectral map"}
     assert [m.to_dict() for m in match_summary(before, after, methods=methods)] == [
         {"pair": 0, "origin": "given", "count": 10, "mean_confidence": 0.5, "reason": None,
-         "method": None},
+         "method": None, "note": None},
         {"pair": 1, "origin": "estimated", "count": 5, "mean_confidence": 0.6, "reason": None,
-         "method": "spectral map"},
+         "method": "spectral map", "note": None},
         {"pair": 2, "origin": "none", "count": 0, "mean_confidence": None, "reason": None,
-         "method": None}]
+         "method": None, "note": None}]
+
+
+def test_meshes_left_to_estimation_that_share_their_triangles_are_told_of_same_order():
+    m = trimesh.creation.icosphere(subdivisions=1)
+    moved = Keyframe(m.vertices * 1.1, m.faces)
+    shuffled = np.random.default_rng(0).permutation(len(m.faces))
+    kfs = [Keyframe(m.vertices, m.faces), moved, Keyframe(m.vertices, m.faces[shuffled]),
+           Keyframe(m.vertices), moved]
+    seq = Sequence(kfs, correspondences=[None, None, None, None]).validated()
+    resolved = Sequence(seq.keyframes, seq.times, [PairCorrespondence.none()] * 4)
+    notes = [s.note for s in match_summary(seq, resolved)]
+    # Same triangles: told. Other triangles, or a cloud: nothing to say.
+    assert notes == [SAME_FACES, None, None, None]
+    assert '"same_order"' in SAME_FACES
+    # Matches the client gave need no advice, whatever the triangles.
+    exact = same_order_correspondence(*kfs[:2])
+    given = Sequence(kfs[:2], correspondences=[exact]).validated()
+    assert match_summary(given, given)[0].note is None
 
 
 def _unmatchable_pair() -> list[Keyframe]:

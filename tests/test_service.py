@@ -275,6 +275,8 @@ def test_a_pair_without_correspondences_gets_estimated_ones(service):
         (record,) = body["matches"]
         assert record["origin"] == "estimated" and record["count"] > 50
         assert record["method"] == "rigid"  # 162 vertices: too few for a spectral basis
+        # One icosphere moved: the same triangles, so the worker says "same_order" is there.
+        assert '"same_order"' in record["note"]
         assert 0.0 < record["mean_confidence"] <= 1.0
         assert all(loss > 0 for _, loss in body["progress"]["curve"])  # no matching-phase zeros
         points = c.get(f"/sequences/{body['id']}/frame", params={"t": 0.5, "kind": "points",
@@ -371,7 +373,8 @@ def test_a_pair_can_be_trained_without_matches(service):
         body = wait_status(c, sid, {"ready", "failed"})
         assert body["status"] == "ready", body
         assert body["matches"] == [{"pair": 0, "origin": "none", "count": 0,
-                                    "mean_confidence": None, "reason": None, "method": None}]
+                                    "mean_confidence": None, "reason": None, "method": None,
+                                    "note": None}]
         mesh = c.get(f"/sequences/{sid}/frame", params={"t": 0.5, "kind": "mesh",
                                                         "resolution": 32, "format": "json"})
         assert mesh.status_code == 200, mesh.text

@@ -227,7 +227,8 @@ function renderJob(s) {
     `${m.pair}→${m.pair + 1} ${m.origin}${m.count ? ` ${m.count.toLocaleString("en")}` : ""}` +
     (m.method ? ` by ${m.method}` : "") +
     (m.mean_confidence != null ? ` (confidence ${m.mean_confidence.toFixed(2)})` : "") +
-    (m.reason ? ` (${m.reason})` : "")).join(" · ") : "";
+    (m.reason ? ` (${m.reason})` : "") +
+    (m.note ? ` · note: ${m.note}` : "")).join(" · ") : "";
   // Without matches the flow does not carry points: only the implicit mesh is offered.
   const unmatched = (s.matches || []).some((m) => m.origin === "none");
   for (const opt of $("#kind").options) {

@@ -19,14 +19,14 @@ from typing import Callable
 
 import numpy as np
 
-from ..keyframes import Keyframe, PairCorrespondence, Sequence
+from ..keyframes import Keyframe, PairCorrespondence, Sequence, share_faces
 from .partial import PartialMatch, is_partial_pair, partial_match
 from .rigid import rigid_correspondence
 from .spectral import (SpectralMatch, SpectralOptions, UnreliableMatches, require_reliable,
                        spectral_match)
 
 __all__ = ["ANCHORS", "RIGID", "SPECTRAL", "PairEstimate", "PairMatches", "UnreliableMatches",
-           "estimate_correspondence", "estimate_pair", "match_summary",
+           "SAME_FACES", "estimate_correspondence", "estimate_pair", "match_summary",
            "resolve_correspondences", "rigid_correspondence", "spectral_match"]
 
 MIN_SPECTRAL_POINTS = 200
@@ -125,11 +125,21 @@ class PairMatches:
     mean_confidence: float | None   # None when the matches carry no confidences
     reason: str | None = None       # why a pair asked to be estimated has none
     method: str | None = None       # how estimated matches were found (``PairEstimate``)
+    note: str | None = None         # advice for next time (``SAME_FACES``)
 
     def to_dict(self) -> dict:
         return {"pair": self.pair, "origin": self.origin, "count": self.count,
                 "mean_confidence": self.mean_confidence, "reason": self.reason,
-                "method": self.method}
+                "method": self.method, "note": self.note}
+
+
+# Two meshes left to estimation that share their triangles are most likely registrations of
+# one template, whose vertex order is their exact correspondence. Only the caller knows that
+# the vertices also mean the same points, so it is said, not assumed.
+SAME_FACES = ("the two keyframes have the same triangles, vertex for vertex: if they are "
+              "registrations of one template (vertex i the same point of the shape in both), "
+              "\"same_order\" (--same-order on the command line) gives exact matches and "
+              "skips this estimate")
 
 
 def match_summary(given: Sequence, resolved: Sequence,
@@ -148,6 +158,8 @@ def match_summary(given: Sequence, resolved: Sequence,
             origin = "estimated" if before is None else ("given" if n else "none")
         conf = None if after.confidence is None or n == 0 else \
             round(float(np.mean(after.confidence)), 4)
+        estimated = before is None
+        note = SAME_FACES if estimated and share_faces(*given.keyframes[i:i + 2]) else None
         out.append(PairMatches(i, origin, n, conf, reasons.get(i),
-                               methods.get(i) if origin == "estimated" else None))
+                               methods.get(i) if origin == "estimated" else None, note))
     return out
