@@ -77,6 +77,8 @@ def train(api: Client, args: argparse.Namespace) -> int:
         why = "" if m["reason"] is None else f" ({m['reason']})"
         print(f"  pair {m['pair']}→{m['pair'] + 1}: {m['count']} {m['origin']} matches{why}",
               file=sys.stderr)
+        if m.get("note"):  # a server older than the note sends none
+            print(f"    note: {m['note']}", file=sys.stderr)
     write_output(Path(args.output), api.model(seq["id"]))
     print(f"trained in {body['train_seconds']:.1f}s -> {args.output}", file=sys.stderr)
     print(seq["id"])
