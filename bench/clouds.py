@@ -22,7 +22,9 @@ the estimation.
 ``--inputs scan`` gives the keys as their single-view depth scans instead (``f_scans``, about
 22% of the body seen, depth noise), scored the same way: the carried points against their
 true positions are the figures that mean the same there; the meshes' distances to the whole
-true body count the 78% no scan saw. ``--inputs mesh-pc`` and ``mesh-scan`` give the first key
+true body count the 78% no scan saw, so two scans also get a seen-part CD (``seen_chamfer``:
+only the true triangles either scan saw, and only the parts of a mesh nearest them), for the
+outputs and for linear interpolation alike. ``--inputs mesh-pc`` and ``mesh-scan`` give the first key
 as its true mesh (a template fit) and the second as its cloud or scan: "cloud 0" is then the
 template's vertices, and the advected mesh the template carried.
 """
@@ -35,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from core.advect import UnmatchedPairs
 from core.cli import parse_weights
@@ -42,7 +45,7 @@ from core.config import TrainConfig
 from core.frames import frame_at
 from core.keyframes import Keyframe, PairCorrespondence, Sequence
 from core.metrics import (mesh_chamfer_hausdorff, rmse, surface_area, surface_area_std,
-                          torn_share)
+                          surface_samples, torn_share)
 from core.train import train
 
 from .quality import flow_only, points_on_mesh
@@ -67,6 +70,9 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
         gt0 = _vertices_on_faces(faces, len(clouds[0]))
     else:
         gt0 = dict(np.load(folder / f"key_{keys[0]:02d}_{suffix}_gt.npz"))
+    # The true triangles the depth scan of either key saw (None unless both keys are scans).
+    seen = None if target != "scan" or template else np.unique(np.concatenate([
+        np.load(folder / f"key_{k:02d}_scan_gt.npz")["face_id"] for k in keys]))
     corr = [None] if matches == "estimated" else [PairCorrespondence.none()]
     cfg = TrainConfig(budget_s=budget, steps=100_000, seed=seed).with_regularisers(
         **(weights or {}))
@@ -76,7 +82,8 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
     model = result.model
     f0, f1 = key_frames
     start, end = (points_on_mesh(verts[f], faces, gt0) for f in (f0, f1))
-    rows = {k: [] for k in ("cd", "hd", "lin_cd", "lin_hd", "adv_cd", "adv_hd", "p", "lin_p")}
+    rows = {k: [] for k in ("cd", "hd", "lin_cd", "lin_hd", "adv_cd", "adv_hd", "p", "lin_p",
+                            "seen_cd", "lin_seen_cd", "adv_seen_cd")}
     areas = {k: [] for k in ("", "adv_", "lin_", "true_")}
     carried_ok = not model.unmatched_pairs
     for f in range(f0, f1 + 1):
@@ -96,6 +103,8 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
             cd, hd = mesh_chamfer_hausdorff(v, fc, verts[f], faces)
             rows[name + "cd"].append(cd)
             rows[name + "hd"].append(hd)
+            if seen is not None:
+                rows[name + "seen_cd"].append(seen_chamfer(v, fc, verts[f], faces, seen))
         truth = points_on_mesh(verts[f], faces, gt0)
         rows["lin_p"].append(rmse((1 - w) * start + w * end, truth))
         if carried_ok:
@@ -120,6 +129,22 @@ def run(data: Path, keys: tuple[int, int], budget: float, resolution: int, seed:
             **{f"{k}sa": surface_area_std(v) if v else None for k, v in areas.items()}}
 
 
+def seen_chamfer(v: np.ndarray, f: np.ndarray, true_v: np.ndarray, true_f: np.ndarray,
+                 seen: np.ndarray, n: int = 20000, seed: int = 0) -> float:
+    """Chamfer distance restricted to what was seen: the true surface of the ``seen`` triangles
+    to the mesh (v, f), plus the mesh's points whose nearest true point lies on a seen triangle
+    to the true surface. Where nothing was seen neither a mesh's guess nor its gap counts."""
+    truth = trimesh.Trimesh(true_v, true_f, process=False)
+    true_pts, true_face = trimesh.sample.sample_surface(truth, 2 * n, seed=seed + 1)
+    on_seen = np.isin(true_face, seen)
+    mesh_pts = surface_samples(v, f, n, seed)
+    to_mesh = cKDTree(mesh_pts).query(true_pts[on_seen])[0]
+    d, nearest = cKDTree(true_pts).query(mesh_pts)
+    near_seen = on_seen[nearest]
+    return float((to_mesh ** 2).mean() + (d[near_seen] ** 2).mean() if near_seen.any()
+                 else np.inf)
+
+
 def _vertices_on_faces(faces: np.ndarray, n: int) -> dict:
     """Each vertex as a point on the mesh (a triangle it is a corner of, weight 1 there), in
     the form of the clouds' ground truth."""
@@ -136,8 +161,9 @@ def table(results: list[dict]) -> str:
            "| linear CD ×10⁴ | implicit / advected × linear | implicit HD ×10² "
            "| advected HD ×10² | linear HD ×10² | SAσ ×10 implicit / advected / linear / true "
            "| cloud 0 carried P-RMSE (cm) | linear (cm) | × linear | at the second key (cm) "
-           "| flow only, no landing (cm) | torn by the flow |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| flow only, no landing (cm) | torn by the flow "
+           "| seen-part CD ×10⁴ implicit / advected / linear (scans) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         matches = f"{r['origin']} {r['count']:,}" + (f" ({r['reason']})" if r["reason"] else "")
         sa = " / ".join(fmt(r[k + "sa"], 10, 3) for k in ("", "adv_", "lin_", "true_"))
@@ -149,7 +175,8 @@ def table(results: list[dict]) -> str:
             f"| {fmt(r['hd'], 1e2)} | {fmt(r['adv_hd'], 1e2)} | {fmt(r['lin_hd'], 1e2)} | {sa} "
             f"| {fmt(r['p'], 100)} | {fmt(r['lin_p'], 100)} | {ratio(r['p'], r['lin_p'])} "
             f"| {fmt(r['at_end_cm'])} | {fmt(r['at_end_flow_cm'])} "
-            f"| {fmt(r['torn'], 100, 1)}{'' if r['torn'] is None else '%'} |")
+            f"| {fmt(r['torn'], 100, 1)}{'' if r['torn'] is None else '%'} "
+            f"| {' / '.join(fmt(r[k], 1e4) for k in ('seen_cd', 'adv_seen_cd', 'lin_seen_cd'))} |")
     return "\n".join(out)
 
 

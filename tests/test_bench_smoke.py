@@ -11,6 +11,7 @@ import trimesh
 from bench import (clouds, correspondence, figure_clouds, landing, load, quality, speed,
                    turnaround)
 from core.config import TrainConfig
+from core.metrics import mesh_chamfer_hausdorff
 
 
 def test_speed_benchmark_runs(capsys):
@@ -136,6 +137,22 @@ def test_cloud_benchmark_scores_both_meshes_and_the_carried_cloud(shared_data, c
     if cells[3].startswith("estimated"):                  # a matched pair is advected too
         assert float(cells[6]) > 0 and all(float(x) > 0 for x in cells[12].split(" / "))
         assert 0.0 <= float(cells[18].rstrip("%")) <= 100.0    # the flow's torn share
+
+
+def test_the_seen_part_chamfer_counts_only_what_a_scan_saw():
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    upper = np.nonzero(v[f].mean(1)[:, 2] > 0)[0]   # the triangles a camera above saw
+    whole = clouds.seen_chamfer(v, f, v, f, upper)
+    half = clouds.seen_chamfer(v, f[upper], v, f, upper)
+    # A mesh of the seen half alone is as close as the whole sphere there; the plain CD is not.
+    assert half < 2 * whole and mesh_chamfer_hausdorff(v, f[upper], v, f)[0] > 10 * half
+    # A bulge where nothing was seen costs nothing; the same bulge where it was does.
+    below, above = v.copy(), v.copy()
+    below[v[:, 2] < -0.5] *= 1.3
+    above[v[:, 2] > 0.5] *= 1.3
+    assert clouds.seen_chamfer(below, f, v, f, upper) < 2 * whole
+    assert clouds.seen_chamfer(above, f, v, f, upper) > 10 * whole
 
 
 def test_a_template_s_vertices_are_scored_as_points_on_its_own_mesh():
