@@ -24,9 +24,9 @@ the estimation.
 true positions are the figures that mean the same there; the meshes' distances to the whole
 true body count the 78% no scan saw, so two scans also get a seen-part CD (``seen_chamfer``:
 only the true triangles either scan saw, and only the parts of a mesh nearest them), for the
-outputs and for linear interpolation alike. ``--inputs mesh-pc`` and ``mesh-scan`` give the first key
-as its true mesh (a template fit) and the second as its cloud or scan: "cloud 0" is then the
-template's vertices, and the advected mesh the template carried.
+outputs and for linear interpolation alike. ``--inputs mesh-pc`` and ``mesh-scan`` give the
+first key as its true mesh (a template fit) and the second as its cloud or scan: "cloud 0" is
+then the template's vertices, and the advected mesh the template carried.
 """
 
 from __future__ import annotations

@@ -158,8 +158,7 @@ def match_summary(given: Sequence, resolved: Sequence,
             origin = "estimated" if before is None else ("given" if n else "none")
         conf = None if after.confidence is None or n == 0 else \
             round(float(np.mean(after.confidence)), 4)
-        estimated = before is None
-        note = SAME_FACES if estimated and share_faces(*given.keyframes[i:i + 2]) else None
+        note = SAME_FACES if before is None and share_faces(*given.keyframes[i:i + 2]) else None
         out.append(PairMatches(i, origin, n, conf, reasons.get(i),
                                methods.get(i) if origin == "estimated" else None, note))
     return out
